@@ -1,0 +1,29 @@
+"""l1sym: L1 adaptive augmentation with the inverse-DC-gain law, as one CasADi graph.
+
+From one controller step (:mod:`l1sym.controller`) l1sym makes a sampled-data
+simulator (:mod:`l1sym.simulate`); later modules add linearised loops and C code.
+"""
+from ._validation import (ConfigError, DimensionError, ExpressionError, L1symError, RealisationError,
+                          SamplingWarning, StabilityError, UnstableRealisationWarning)
+from .adaptation import Adaptation, design_adaptation, zoh_matrices
+from .config import Config, default_config, load_config, loads_config
+from .controller import DiscreteController, build_controller, controller_from_config
+from .laws import LawBlock, build_law, lowpass
+from .metrics import run_metrics, step_metrics
+from .model import DesignModel, baseline_gain, design_model, design_model_from_config, unmatched_basis
+from .plant import Uncertainty, reference_samples, uncertainty_from_config
+from .simulate import SimulationResult, simulate, simulate_config
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "L1symError", "ConfigError", "DimensionError", "ExpressionError", "RealisationError", "StabilityError",
+    "SamplingWarning", "UnstableRealisationWarning",
+    "Config", "default_config", "load_config", "loads_config",
+    "DesignModel", "design_model", "design_model_from_config", "baseline_gain", "unmatched_basis",
+    "Adaptation", "design_adaptation", "zoh_matrices",
+    "LawBlock", "build_law", "lowpass",
+    "DiscreteController", "build_controller", "controller_from_config",
+    "Uncertainty", "uncertainty_from_config", "reference_samples",
+    "SimulationResult", "simulate", "simulate_config", "run_metrics", "step_metrics",
+]

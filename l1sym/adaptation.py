@@ -1,0 +1,125 @@
+"""State predictor (paper Eq. 3) and the piecewise-constant adaptation law (Eq. 19-20)."""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from ._validation import SamplingWarning, StabilityError, as_matrix, as_positive
+from .model import DesignModel
+
+__all__ = ["zoh_matrices", "Adaptation", "design_adaptation"]
+
+
+def zoh_matrices(A: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """``e^{A Ts}`` and ``Phi(Ts) = int_0^Ts e^{A t} dt`` from one matrix exponential.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    Ts : float
+
+    Returns
+    -------
+    Ad, Phi : (n, n) arrays
+
+    Notes
+    -----
+    ``expm([[A, I], [0, 0]] Ts) = [[e^{A Ts}, Phi(Ts)], [0, I]]``.  Unlike
+    ``A^{-1}(e^{A Ts} - I)`` this holds for singular or ill-conditioned ``A``
+    (SPEC §2).
+    """
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = A
+    M[:n, n:] = np.eye(n)
+    E = scipy.linalg.expm(M * Ts)
+    return E[:n, :n], E[:n, n:]
+
+
+@dataclass(frozen=True)
+class Adaptation:
+    """Predictor and adaptation matrices at one sample time.
+
+    Attributes
+    ----------
+    A_s : (n, n) array
+        ``A_m + L_p`` (Hurwitz).
+    L_p : (n, n) array
+    Ad, Phi : (n, n) arrays
+        ``e^{A_s Ts}`` and ``Phi(Ts)``.
+    gain : (n, n) array
+        ``-B^{-1} Phi(Ts)^{-1} e^{A_s Ts}``, so ``sigma_hat_k = gain @ (xhat_k - x_k)`` (Eq. 20).
+    Ts : float
+    """
+
+    A_s: np.ndarray
+    L_p: np.ndarray
+    Ad: np.ndarray
+    Phi: np.ndarray
+    gain: np.ndarray
+    Ts: float
+
+    def sigma_hat(self, xhat: ca.SX, x: ca.SX) -> ca.SX:
+        """Eq. 20 as a CasADi expression: ``sigma_hat = gain (xhat - x)``."""
+        return ca.mtimes(ca.DM(self.gain), xhat - x)
+
+    def predictor_next(self, model: DesignModel, xhat, x, r, u_a, sigma_hat) -> ca.SX:
+        """Eq. 3 advanced over one sample with ``x, r, u_a, sigma_hat`` held (SPEC §4).
+
+        ``xhat_{k+1} = e^{A_s Ts} xhat_k + Phi(Ts) [B_1 (K_r r + u_a) + B sigma_hat - L_p x]``
+        """
+        drive = (ca.mtimes(ca.DM(model.B_1), ca.mtimes(ca.DM(model.K_r), r) + u_a)
+                 + ca.mtimes(ca.DM(model.B), sigma_hat) - ca.mtimes(ca.DM(self.L_p), x))
+        return ca.mtimes(ca.DM(self.Ad), xhat) + ca.mtimes(ca.DM(self.Phi), drive)
+
+    def leakage(self, B: np.ndarray) -> np.ndarray:
+        """Steady-state map ``B^{-1} e^{A_s Ts} B`` from a constant f to sigma_hat.
+
+        With constant uncertainty the estimate converges to this times ``f``,
+        not to ``f`` itself: at steady state ``xhat - x = -Phi B f``, so
+        ``sigma_hat = -B^{-1} Phi^{-1} e^{A_s Ts} (-Phi B f) = B^{-1} e^{A_s Ts} B f``.
+        """
+        return np.linalg.solve(B, self.Ad @ B)
+
+
+def design_adaptation(model: DesignModel, Ts: float, L_p=None) -> Adaptation:
+    """Build the predictor / adaptation matrices of paper Eq. 19-20.
+
+    Parameters
+    ----------
+    model : DesignModel
+    Ts : float
+        Sample time, s (> 0).
+    L_p : (n, n) array_like, optional
+        Predictor gain; default zeros.  ``A_s = A_m + L_p`` must be Hurwitz.
+
+    Raises
+    ------
+    StabilityError
+        ``A_s`` not Hurwitz, or ``Phi(Ts)`` singular (an eigenvalue of ``A_s``
+        aliased onto ``2 pi j k / Ts``).
+    """
+    Ts = as_positive(Ts, "controller.Ts")
+    n = model.n
+    L_p = np.zeros((n, n)) if L_p is None else as_matrix(L_p, "controller.L_p", (n, n))
+    A_s = model.A_m + L_p
+    eig = np.linalg.eigvals(A_s)
+    if np.max(eig.real) >= 0:
+        worst = eig[np.argmax(eig.real)]
+        raise StabilityError(f"A_s = A_m + L_p must be Hurwitz; got an eigenvalue at {worst:.6g}")
+    Ad, Phi = zoh_matrices(A_s, Ts)
+    # Phi ~ Ts I for a fine sample; it is singular when an eigenvalue of A_s aliases onto 2 pi j k / Ts
+    smallest = np.linalg.svd(Phi, compute_uv=False)[-1] / Ts
+    if not np.isfinite(smallest) or smallest < 1e-9:
+        raise StabilityError(f"Phi(Ts) is singular (smallest singular value {smallest:.3g} Ts) at Ts = {Ts:g}: "
+                             "an eigenvalue of A_s aliases onto 2 pi j k / Ts; choose another Ts or L_p")
+    fastest = np.max(np.abs(eig))
+    if fastest * Ts > 1.0:
+        warnings.warn(f"Ts = {Ts:g} s is coarse: |lambda(A_s)| Ts = {fastest * Ts:.3g} > 1, the "
+                      "piecewise-constant estimate will be poor", SamplingWarning, stacklevel=2)
+    gain = -np.linalg.solve(model.B, np.linalg.solve(Phi, Ad))
+    return Adaptation(A_s, L_p, Ad, Phi, gain, Ts)

@@ -1,0 +1,115 @@
+"""``l1sym`` command line: argparse front end, no maths here (SPEC §6).
+
+Errors l1sym raises on purpose become one line on stderr and exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ._validation import L1symError
+from .config import LAWS, default_config, load_config
+
+__all__ = ["main"]
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    return f"warning: {message}\n"
+
+
+def _load(path: str | None):
+    return default_config() if path is None else load_config(path)
+
+
+def _fmt(v: float, unit: str = "") -> str:
+    return "n/a" if v is None or not np.isfinite(v) else f"{v:.4g}{unit}"
+
+
+def cmd_simulate(args) -> int:
+    from .metrics import run_metrics
+    from .report import plot_runs, write_json_atomic
+    from .simulate import simulate_config
+
+    config = _load(args.config)
+    law = args.law or config.controller.law
+    start = time.perf_counter()
+    result = simulate_config(config, law)
+    wall = time.perf_counter() - start
+    metrics = run_metrics(result, t0=config.reference.t0, signal=config.reference.signal)
+    if args.json:
+        write_json_atomic(args.json, {
+            "name": config.name, "law": law, "Ts": result.Ts,
+            "t": result.t.tolist(), "y": result.y.tolist(), "r": result.r.tolist(),
+            "u_a": result.u_a.tolist(), "sigma_hat": result.sigma_hat.tolist(), "x": result.x.tolist(),
+            "metrics": metrics, "info": result.info,
+        })
+    if args.plot:
+        plot_runs([(law, result)], args.plot, title=f"{config.name}: law {law}")
+    print(f"{config.name}: law {law}, Ts = {result.Ts:g} s, {result.t.size} samples "
+          f"({result.info['backend']}, {wall:.3g} s)")
+    for j, c in enumerate(metrics["channels"]):
+        line = f"  y[{j}]: final tracking error {c['final_error']:.4g}"
+        if "overshoot_pct" in c:
+            line += (f", overshoot {_fmt(c['overshoot_pct'], ' %')}, settling (2 %) "
+                     f"{_fmt(c['settling_time_s'], ' s')} after t0 = {config.reference.t0:g} s")
+        if "lag_s" in c:
+            line += f", ramp tracking lag {_fmt(c['lag_s'], ' s')}"
+        print(line)
+    print(f"  u_a final {np.array2string(result.u_a[-1], precision=5)}, "
+          f"sigma_hat final {np.array2string(result.sigma_hat[-1], precision=5)}")
+    for path in (args.json, args.plot):
+        if path:
+            print(f"  wrote {path}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report import run_studies
+
+    written = run_studies(args.analysis, args.out, args.only or ())
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="l1sym", description="L1 adaptive controllers with the inverse-DC-gain law")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sim = sub.add_parser("simulate", help="run the sampled-data closed loop")
+    sim.add_argument("config", nargs="?", help="TOML case (default: the built-in seed SISO case)")
+    sim.add_argument("--law", choices=LAWS, help="override controller.law")
+    sim.add_argument("--json", metavar="FILE", help="write t, y, u_a, sigma_hat, x and metrics")
+    sim.add_argument("--plot", metavar="FILE.png", help="plot y, u_a and sigma_hat")
+    sim.set_defaults(func=cmd_simulate)
+
+    rep = sub.add_parser("report", help="run every study in analysis/ and write reports/")
+    rep.add_argument("--analysis", default="analysis", help="directory of study scripts (default: analysis)")
+    rep.add_argument("--out", default="reports", help="output directory (default: reports)")
+    rep.add_argument("--only", nargs="*", metavar="STUDY", help="run only these studies (file stems)")
+    rep.set_defaults(func=cmd_report)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``l1sym`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    warnings.formatwarning = _one_line_warning
+    try:
+        return args.func(args)
+    except L1symError as exc:
+        print(f"l1sym {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

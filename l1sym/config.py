@@ -1,0 +1,305 @@
+"""TOML configuration -> validated, frozen settings objects (SPEC §6).
+
+This is the only module that reads files.  Each table of the TOML file becomes
+one dataclass; unknown keys are errors with a did-you-mean, every value is
+checked for type and range here, and dimensions are checked when the design
+model is built from it (:func:`l1sym.model.design_model_from_config`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Union
+
+import numpy as np
+
+from ._validation import ConfigError, as_matrix, as_positive, check_choice, check_keys
+
+__all__ = [
+    "LAWS", "PlantConfig", "ControllerConfig", "UncertaintyConfig", "ReferenceConfig",
+    "SimulationConfig", "Config", "load_config", "loads_config", "default_config",
+    "config_from_dict", "SEED_CONFIG_TEXT",
+]
+
+#: The adaptive laws of SPEC §3.
+LAWS = ("none", "matched", "original", "dcgain")
+REFERENCE_SIGNALS = ("step", "ramp")
+INTEGRATORS = ("rk4", "cvodes")
+BACKENDS = ("auto", "vm", "jit")
+
+#: An uncertainty or amplitude: a number, a list of numbers, or expression string(s).
+Signal = Union[float, str, tuple]
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """The design model of paper Eq. 1 (SPEC §1)."""
+
+    A_m: np.ndarray | None
+    """Closed-loop matrix with the baseline in it (n x n); ``None`` when ``A_p`` is given."""
+    B_1: np.ndarray
+    """Matched input matrix (n x m)."""
+    C: np.ndarray
+    """Tracked outputs (m x n)."""
+    B_2: np.ndarray | None = None
+    """Unmatched directions (n x (n-m)); default an orthonormal basis of null(B_1^T)."""
+    A_p: np.ndarray | None = None
+    """Open-loop plant matrix, for the pole-placement baseline."""
+    baseline_poles: np.ndarray | None = None
+    """Desired closed-loop poles (complex allowed as ``[re, im]`` pairs) with ``A_p``."""
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The L1 augmentation: law, sampling, filters and predictor (SPEC §2-§3)."""
+
+    law: str = "dcgain"
+    """One of :data:`LAWS`."""
+    Ts: float = 1e-3
+    """Sample time of the piecewise-constant adaptation and of the controller, s."""
+    omega_matched: float = 40.0
+    """Bandwidth of C1(s), rad/s."""
+    omega_unmatched: float = 40.0
+    """Bandwidth of C2(s), rad/s."""
+    L_p: np.ndarray | None = None
+    """Predictor error gain (n x n); ``A_m + L_p`` must be Hurwitz. Default zeros."""
+    filter_order: int = 1
+    """Order k of each low-pass filter C_i(s) = (omega_i / (s + omega_i))^k."""
+
+
+@dataclass(frozen=True)
+class UncertaintyConfig:
+    """Uncertainty acting on the true plant (paper Eq. 1)."""
+
+    f1: Signal = 0.0
+    """Matched uncertainty: number, m numbers, or expression string(s) in t and x."""
+    f2: Signal = 0.0
+    """Unmatched uncertainty: number (every direction of B_2), n-m values, or expressions."""
+    input_gain: Any = 1.0
+    """Lambda: a number or an m x m matrix."""
+    input_delay: float = 0.0
+    """tau, seconds (need not be a whole number of samples)."""
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """The command r(t); sampled at t_k by the controller and held (SPEC §4)."""
+
+    signal: str = "step"
+    """``step``, ``ramp`` or an expression string in t."""
+    t0: float = 2.0
+    """Start time of the step or ramp, s."""
+    amplitude: Any = 1.0
+    """Step height (slope for a ramp); a number or m numbers."""
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Run length and integration of the sampled-data loop."""
+
+    t_final: float = 10.0
+    """Length of the run, s."""
+    x0: np.ndarray | None = None
+    """Initial plant state (n); default zeros.  The predictor starts there too."""
+    integrator: str = "rk4"
+    """``rk4`` (fixed step, fast, compiled) or ``cvodes`` (variable step, slow check)."""
+    substeps: int | None = None
+    """RK4 steps per sample; default chosen from the plant's fastest mode."""
+    backend: str = "auto"
+    """``vm`` (CasADi virtual machine), ``jit`` (compiled C) or ``auto`` (jit for long runs)."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole case: one TOML file."""
+
+    name: str
+    plant: PlantConfig
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+
+    def with_law(self, law: str) -> "Config":
+        """A copy with another adaptive law."""
+        check_choice(law, "controller.law", LAWS)
+        return dataclasses.replace(self, controller=dataclasses.replace(self.controller, law=law))
+
+    def replace(self, **tables: dict[str, Any]) -> "Config":
+        """A copy with some fields changed, e.g. ``replace(controller={"Ts": 2e-3})``."""
+        changes = {}
+        for table, values in tables.items():
+            changes[table] = dataclasses.replace(getattr(self, table), **values)
+        return dataclasses.replace(self, **changes)
+
+
+def _fields(cls) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+def _number(table: dict, key: str, where: str, default: float, *, allow_zero: bool = False) -> float:
+    return as_positive(table.get(key, default), f"{where}.{key}", allow_zero=allow_zero)
+
+
+def _signal(value: Any, name: str) -> Signal:
+    """A number, a string, or a list of numbers / strings (checked, not yet sized)."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} must be a number, a list or an expression string; got {value!r}")
+    if isinstance(value, (int, float)):
+        return as_matrix(value, name).item()
+    if isinstance(value, str):
+        return value
+    if isinstance(value, list) and value:
+        items = []
+        for i, item in enumerate(value):
+            if isinstance(item, str):
+                items.append(item)
+            elif isinstance(item, (int, float)) and not isinstance(item, bool):
+                items.append(as_matrix(item, f"{name}[{i}]").item())
+            else:
+                raise ConfigError(f"{name}[{i}] must be a number or an expression string; got {item!r}")
+        return tuple(items)
+    raise ConfigError(f"{name} must be a number, a list or an expression string; got {value!r}")
+
+
+def _poles(value: Any) -> np.ndarray:
+    """Baseline poles: numbers, or [re, im] pairs (conjugates must both be listed)."""
+    name = "plant.baseline_poles"
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"{name} must be a list of poles (numbers or [re, im] pairs); got {value!r}")
+    poles = []
+    for i, p in enumerate(value):
+        if isinstance(p, (int, float)) and not isinstance(p, bool):
+            poles.append(complex(as_matrix(p, f"{name}[{i}]").item()))
+        elif isinstance(p, list) and len(p) == 2:
+            re, im = as_matrix(p, f"{name}[{i}]", (1, 2))[0]
+            poles.append(complex(re, im))
+        else:
+            raise ConfigError(f"{name}[{i}] must be a number or an [re, im] pair; got {p!r}")
+    return np.array(poles)
+
+
+def config_from_dict(data: dict[str, Any], *, source: str = "config") -> Config:
+    """Validate a parsed TOML document and build a :class:`Config`.
+
+    Raises
+    ------
+    ConfigError
+        Unknown keys or tables, missing required keys, wrong types or ranges.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source} must be a TOML table")
+    tables = ["plant", "controller", "uncertainty", "reference", "simulation"]
+    check_keys(data, ["name"] + tables, source)
+    for t in tables:
+        if t in data and not isinstance(data[t], dict):
+            raise ConfigError(f"[{t}] must be a table; got {data[t]!r}")
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"name must be a non-empty string; got {name!r}")
+
+    if "plant" not in data:
+        raise ConfigError("missing table [plant] (needs A_m, B_1 and C)")
+    p = data["plant"]
+    check_keys(p, _fields(PlantConfig), "[plant]")
+    for key in ("B_1", "C"):
+        if key not in p:
+            raise ConfigError(f"missing key plant.{key}")
+    if ("A_m" in p) == ("A_p" in p):
+        raise ConfigError("[plant] needs exactly one of A_m (closed loop) or A_p with baseline_poles")
+    if "A_p" in p and "baseline_poles" not in p:
+        raise ConfigError("plant.A_p needs plant.baseline_poles (the desired baseline closed-loop poles)")
+    if "baseline_poles" in p and "A_p" not in p:
+        raise ConfigError("plant.baseline_poles is only used with plant.A_p")
+    plant = PlantConfig(
+        A_m=as_matrix(p["A_m"], "plant.A_m") if "A_m" in p else None,
+        B_1=as_matrix(p["B_1"], "plant.B_1"),
+        C=as_matrix(p["C"], "plant.C"),
+        B_2=as_matrix(p["B_2"], "plant.B_2") if "B_2" in p else None,
+        A_p=as_matrix(p["A_p"], "plant.A_p") if "A_p" in p else None,
+        baseline_poles=_poles(p["baseline_poles"]) if "baseline_poles" in p else None,
+    )
+
+    c = data.get("controller", {})
+    check_keys(c, _fields(ControllerConfig), "[controller]")
+    order = c.get("filter_order", 1)
+    if isinstance(order, bool) or not isinstance(order, int) or order < 1:
+        raise ConfigError(f"controller.filter_order must be a whole number >= 1; got {order!r}")
+    controller = ControllerConfig(
+        law=check_choice(c.get("law", "dcgain"), "controller.law", LAWS),
+        Ts=_number(c, "Ts", "controller", 1e-3),
+        omega_matched=_number(c, "omega_matched", "controller", 40.0),
+        omega_unmatched=_number(c, "omega_unmatched", "controller", 40.0),
+        L_p=as_matrix(c["L_p"], "controller.L_p") if "L_p" in c else None,
+        filter_order=order,
+    )
+
+    u = data.get("uncertainty", {})
+    check_keys(u, _fields(UncertaintyConfig), "[uncertainty]")
+    gain = u.get("input_gain", 1.0)
+    uncertainty = UncertaintyConfig(
+        f1=_signal(u.get("f1", 0.0), "uncertainty.f1"),
+        f2=_signal(u.get("f2", 0.0), "uncertainty.f2"),
+        input_gain=as_matrix(gain, "uncertainty.input_gain"),
+        input_delay=_number(u, "input_delay", "uncertainty", 0.0, allow_zero=True),
+    )
+
+    r = data.get("reference", {})
+    check_keys(r, _fields(ReferenceConfig), "[reference]")
+    signal = r.get("signal", "step")
+    if not isinstance(signal, str):
+        raise ConfigError(f"reference.signal must be step, ramp or an expression string in t; got {signal!r}")
+    amplitude = r.get("amplitude", 1.0)
+    reference = ReferenceConfig(
+        signal=signal,
+        t0=_number(r, "t0", "reference", 2.0, allow_zero=True),
+        amplitude=_signal(amplitude, "reference.amplitude"),
+    )
+    if any(isinstance(a, str) for a in np.atleast_1d(np.array(reference.amplitude, dtype=object))):
+        raise ConfigError(f"reference.amplitude must be a number or a list of numbers; got {amplitude!r}")
+
+    s = data.get("simulation", {})
+    check_keys(s, _fields(SimulationConfig), "[simulation]")
+    substeps = s.get("substeps")
+    if substeps is not None and (isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1):
+        raise ConfigError(f"simulation.substeps must be a whole number >= 1; got {substeps!r}")
+    simulation = SimulationConfig(
+        t_final=_number(s, "t_final", "simulation", 10.0),
+        x0=as_matrix(s["x0"], "simulation.x0").reshape(-1) if "x0" in s else None,
+        integrator=check_choice(s.get("integrator", "rk4"), "simulation.integrator", INTEGRATORS),
+        substeps=substeps,
+        backend=check_choice(s.get("backend", "auto"), "simulation.backend", BACKENDS),
+    )
+    return Config(name, plant, controller, uncertainty, reference, simulation)
+
+
+def loads_config(text: str, *, source: str = "config") -> Config:
+    """Parse TOML text into a :class:`Config`."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source} is not valid TOML: {exc}") from None
+    return config_from_dict(data, source=source)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML config file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"config file {str(path)!r} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read config file {str(path)!r}: {exc}") from None
+    return loads_config(text, source=str(path))
+
+
+SEED_CONFIG_TEXT = resources.files("l1sym").joinpath("data/seed_siso.toml").read_text(encoding="utf-8")
+
+
+def default_config() -> Config:
+    """The built-in seed SISO case of the paper's Section III."""
+    return loads_config(SEED_CONFIG_TEXT, source="seed_siso.toml")

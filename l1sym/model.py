@@ -1,0 +1,190 @@
+"""The design model of paper Eq. 1: A_M, B_1, C, B_2, K_r, H_1(0) (SPEC §1)."""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from ._validation import DimensionError, SamplingWarning, StabilityError, as_matrix
+
+__all__ = ["DesignModel", "design_model", "baseline_gain", "unmatched_basis", "design_model_from_config"]
+
+#: Largest acceptable condition number of B = [B_1 B_2] and H_1(0).
+COND_LIMIT = 1e12
+
+
+def unmatched_basis(B_1: np.ndarray) -> np.ndarray:
+    """An orthonormal basis of null(B_1^T), signs fixed so each column's largest entry is > 0.
+
+    Parameters
+    ----------
+    B_1 : (n, m) array
+
+    Returns
+    -------
+    B_2 : (n, n - m) array with ``B_2.T @ B_1 = 0`` and ``B_2.T @ B_2 = I``.
+    """
+    B_2 = scipy.linalg.null_space(B_1.T)
+    for j in range(B_2.shape[1]):
+        k = np.argmax(np.abs(B_2[:, j]))
+        if B_2[k, j] < 0:
+            B_2[:, j] = -B_2[:, j]
+    return B_2
+
+
+def baseline_gain(A_p: np.ndarray, B_1: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """Pole-placement baseline ``k_x`` with ``eig(A_p - B_1 k_x) = poles``.
+
+    Uses :func:`scipy.signal.place_poles` (Kautz-Nichols-Van Dooren, robust to
+    the conditioning of the eigenvector matrix).
+
+    Raises
+    ------
+    DimensionError
+        Wrong number of poles.
+    StabilityError
+        A pole in the closed right half plane, or poles that cannot be placed.
+    """
+    n = A_p.shape[0]
+    poles = np.asarray(poles, dtype=complex)
+    if poles.size != n:
+        raise DimensionError(f"plant.baseline_poles must list {n} poles to match A_p ({n}, {n}); got {poles.size}")
+    if np.any(poles.real >= 0):
+        raise StabilityError(f"plant.baseline_poles must all have negative real part; got {poles.tolist()}")
+    try:
+        result = scipy.signal.place_poles(A_p, B_1, poles)
+    except ValueError as exc:
+        raise StabilityError(f"plant.baseline_poles cannot be placed with (A_p, B_1): {exc}") from None
+    return np.real_if_close(result.gain_matrix).real
+
+
+@dataclass(frozen=True)
+class DesignModel:
+    """The closed loop with its baseline (paper Eq. 1) and what is derived from it.
+
+    Attributes
+    ----------
+    A_m, B_1, C, B_2 : arrays
+        Closed-loop matrix (n x n), matched input (n x m), outputs (m x n),
+        unmatched directions (n x (n - m)).
+    K_r : (m, m) array
+        Feed-forward gain ``H_1(0)^{-1}``.
+    H1_dc : (m, m) array
+        DC gain ``H_1(0) = -C A_m^{-1} B_1``.
+    A_p, k_x : arrays or None
+        Open-loop plant and baseline gain when the baseline was designed here.
+    """
+
+    A_m: np.ndarray
+    B_1: np.ndarray
+    C: np.ndarray
+    B_2: np.ndarray
+    K_r: np.ndarray
+    H1_dc: np.ndarray
+    A_p: np.ndarray | None = None
+    k_x: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.A_m.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of inputs (= tracked outputs)."""
+        return self.B_1.shape[1]
+
+    @property
+    def B(self) -> np.ndarray:
+        """``[B_1 B_2]``, square and invertible."""
+        return np.hstack([self.B_1, self.B_2])
+
+    @property
+    def H2_dc(self) -> np.ndarray:
+        """DC gain of the unmatched path ``H_2(0) = -C A_m^{-1} B_2``."""
+        return -self.C @ np.linalg.solve(self.A_m, self.B_2)
+
+
+def design_model(A_m, B_1, C, B_2=None, *, A_p=None, k_x=None) -> DesignModel:
+    """Check the design matrices and derive ``B_2``, ``H_1(0)`` and ``K_r``.
+
+    Parameters
+    ----------
+    A_m : (n, n) array_like
+        Hurwitz closed-loop matrix.
+    B_1 : (n, m) array_like
+    C : (m, n) array_like
+    B_2 : (n, n - m) array_like, optional
+        Default :func:`unmatched_basis` of ``B_1``.
+
+    Raises
+    ------
+    DimensionError
+        Shapes that do not agree, or more inputs than states.
+    StabilityError
+        ``A_m`` not Hurwitz, ``[B_1 B_2]`` or ``H_1(0)`` singular.
+
+    Notes
+    -----
+    ``H_1(s) = C (sI - A_m)^{-1} B_1``, ``H_1(0) = -C A_m^{-1} B_1``,
+    ``K_r = H_1(0)^{-1}`` (paper Eq. 1; seed case ``K_r = 0.025``).
+    """
+    A_m = as_matrix(A_m, "plant.A_m")
+    n = A_m.shape[0]
+    if A_m.shape != (n, n):
+        raise DimensionError(f"plant.A_m must be square; got {A_m.shape}")
+    B_1 = as_matrix(B_1, "plant.B_1")
+    if B_1.shape[0] != n:
+        raise DimensionError(f"plant.B_1 must be ({n}, m) to match A_m ({n}, {n}); got {B_1.shape}")
+    m = B_1.shape[1]
+    if m > n:
+        raise DimensionError(f"plant.B_1 must have at most {n} columns (inputs) for {n} states; got {m}")
+    C = as_matrix(C, "plant.C", (m, n))
+    if B_2 is None:
+        B_2 = unmatched_basis(B_1)
+    else:
+        B_2 = as_matrix(B_2, "plant.B_2")
+        if B_2.shape != (n, n - m):
+            raise DimensionError(f"plant.B_2 must be ({n}, {n - m}) so that [B_1 B_2] is square; got {B_2.shape}")
+    eig = np.linalg.eigvals(A_m)
+    if np.max(eig.real) >= 0:
+        worst = eig[np.argmax(eig.real)]
+        raise StabilityError(f"A_m must be Hurwitz (all eigenvalues in the open left half plane); "
+                             f"got an eigenvalue at {worst:.6g}")
+    B = np.hstack([B_1, B_2])
+    cond_B = np.linalg.cond(B)
+    if not np.isfinite(cond_B) or cond_B > COND_LIMIT:
+        raise StabilityError(f"[B_1 B_2] must be invertible (full rank {n}); got rank "
+                             f"{np.linalg.matrix_rank(B)}, condition number {cond_B:.3g}")
+    if cond_B > 1e8:
+        warnings.warn(f"[B_1 B_2] is ill-conditioned (condition number {cond_B:.3g}): sigma_hat is "
+                      "sensitive to rounding", SamplingWarning, stacklevel=2)
+    H1_dc = -C @ np.linalg.solve(A_m, B_1)
+    cond_H = np.linalg.cond(H1_dc)
+    if not np.isfinite(cond_H) or cond_H > COND_LIMIT:
+        raise StabilityError(f"H1(0) = -C A_m^-1 B_1 must be invertible for K_r = H1(0)^-1; got "
+                             f"{np.array2string(H1_dc, precision=4)} (condition number {cond_H:.3g})")
+    K_r = np.linalg.inv(H1_dc)
+    return DesignModel(A_m, B_1, C, B_2, K_r, H1_dc, A_p=A_p, k_x=k_x)
+
+
+def design_model_from_config(plant) -> DesignModel:
+    """Build the :class:`DesignModel` of a :class:`l1sym.config.PlantConfig`.
+
+    With ``A_p`` and ``baseline_poles``, ``k_x = place(A_p, B_1, poles)`` and
+    ``A_m = A_p - B_1 k_x``.
+    """
+    if plant.A_p is None:
+        return design_model(plant.A_m, plant.B_1, plant.C, plant.B_2)
+    A_p = plant.A_p
+    n = A_p.shape[0]
+    if A_p.shape != (n, n):
+        raise DimensionError(f"plant.A_p must be square; got {A_p.shape}")
+    B_1 = plant.B_1
+    if B_1.shape[0] != n:
+        raise DimensionError(f"plant.B_1 must be ({n}, m) to match A_p ({n}, {n}); got {B_1.shape}")
+    k_x = baseline_gain(A_p, B_1, plant.baseline_poles)
+    return design_model(A_p - B_1 @ k_x, B_1, plant.C, plant.B_2, A_p=A_p, k_x=k_x)

@@ -1,0 +1,134 @@
+"""Figures and markdown for ``reports/``, and the runner of the ``analysis/`` studies.
+
+matplotlib is imported here only, and only when a figure is drawn (Agg backend).
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import platform
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._validation import ConfigError
+
+__all__ = ["pyplot", "plot_runs", "markdown_table", "write_text_atomic", "write_json_atomic",
+           "discover_studies", "run_studies", "machine_line"]
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend (imported on first use)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def plot_runs(runs: Sequence[tuple[str, Any]], path: str | Path, *, title: str = "",
+              signals: Sequence[str] = ("y", "u_a", "sigma_hat"), xlim=None) -> Path:
+    """Plot several :class:`~l1sym.simulate.SimulationResult` runs, one panel per signal.
+
+    Parameters
+    ----------
+    runs : sequence of (label, result)
+    path : output PNG
+    signals : which of ``y``, ``u_a``, ``sigma_hat``, ``x`` to draw; the
+        reference is drawn with ``y``.
+    """
+    plt = pyplot()
+    labels = {"y": "output y", "u_a": "adaptive signal u_a", "sigma_hat": "estimate sigma_hat",
+              "x": "state x"}
+    fig, axes = plt.subplots(len(signals), 1, figsize=(8, 2.6 * len(signals)), sharex=True, squeeze=False)
+    for ax, sig in zip(axes[:, 0], signals):
+        if sig == "y":
+            first = runs[0][1]
+            for j in range(first.r.shape[1]):
+                ax.plot(first.t, first.r[:, j], "k--", lw=1, label="r" if j == 0 else None)
+        for label, res in runs:
+            data = getattr(res, sig)
+            for j in range(data.shape[1]):
+                suffix = f"[{j}]" if data.shape[1] > 1 else ""
+                ax.plot(res.t, data[:, j], lw=1.3, label=f"{label}{suffix}")
+        ax.set_ylabel(labels[sig])
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+        if xlim:
+            ax.set_xlim(*xlim)
+    axes[-1, 0].set_xlabel("t [s]")
+    if title:
+        axes[0, 0].set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]], fmt: str = ".4g") -> str:
+    """A GitHub markdown table; floats formatted with ``fmt``."""
+    def cell(v: Any) -> str:
+        if isinstance(v, (float, np.floating)):
+            return "n/a" if not np.isfinite(v) else format(float(v), fmt)
+        return str(v)
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file, so nothing is half-written."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+    return path
+
+
+def write_json_atomic(path: str | Path, data: Any) -> Path:
+    return write_text_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
+
+
+def machine_line() -> str:
+    """Where a measurement ran, for reports."""
+    import casadi
+    return (f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"CasADi {casadi.__version__}, NumPy {np.__version__}")
+
+
+def discover_studies(analysis_dir: str | Path) -> list[Path]:
+    """The study scripts of ``analysis_dir``: ``*.py`` files defining ``run(out_dir)``."""
+    analysis_dir = Path(analysis_dir)
+    if not analysis_dir.is_dir():
+        raise ConfigError(f"no study directory {str(analysis_dir)!r}: run 'l1sym report' from a checkout "
+                          "of l1sym or pass --analysis DIR")
+    found = [p for p in sorted(analysis_dir.glob("*.py"))
+             if not p.name.startswith("_") and "def run(" in p.read_text(encoding="utf-8")]
+    if not found:
+        raise ConfigError(f"no study (a .py file defining run(out_dir)) in {str(analysis_dir)!r}")
+    return found
+
+
+def run_studies(analysis_dir: str | Path, out_dir: str | Path, only: Sequence[str] = ()) -> list[Path]:
+    """Run every study of ``analysis_dir`` (or those named in ``only``) into ``out_dir``."""
+    written = []
+    studies = discover_studies(analysis_dir)
+    if only:
+        names = {p.stem for p in studies}
+        for name in only:
+            if name not in names:
+                raise ConfigError(f"unknown study {name!r}; studies: {', '.join(sorted(names))}")
+        studies = [p for p in studies if p.stem in only]
+    for script in studies:
+        spec = importlib.util.spec_from_file_location(f"l1sym_study_{script.stem}", script)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        written.append(Path(module.run(Path(out_dir))))
+    return written

@@ -1,0 +1,52 @@
+"""Shared cases for the tests."""
+import numpy as np
+import pytest
+
+from l1sym.config import config_from_dict, default_config
+
+#: A 2-input, 4-state stable closed loop (eigenvalues -1.5 +- 2j, -4, -6 by construction).
+MIMO = {
+    "name": "mimo-4x2",
+    "plant": {
+        "A_m": [[-1.5, 2.0, 0.3, 0.0], [-2.0, -1.5, 0.0, 0.2], [0.0, 0.0, -4.0, 1.0], [0.0, 0.0, 0.0, -6.0]],
+        "B_1": [[1.0, 0.0], [0.0, 0.5], [1.0, 1.0], [0.0, 2.0]],
+        "C": [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.5]],
+    },
+    "controller": {"law": "dcgain", "Ts": 2e-3, "omega_matched": 30.0, "omega_unmatched": 20.0,
+                   "L_p": [[-5.0, 0, 0, 0], [0, -5.0, 0, 0], [0, 0, -5.0, 0], [0, 0, 0, -5.0]]},
+    "uncertainty": {"f1": [0.2, -0.1], "f2": [0.05, 0.02], "input_gain": [[0.8, 0.1], [0.0, 1.2]]},
+    "reference": {"signal": "step", "t0": 0.5, "amplitude": [1.0, -0.5]},
+    "simulation": {"t_final": 3.0, "x0": [0.1, 0.0, -0.1, 0.0]},
+}
+
+
+@pytest.fixture
+def seed():
+    return default_config()
+
+
+@pytest.fixture
+def mimo():
+    return config_from_dict(MIMO)
+
+
+def seed_dict(**tables):
+    """The seed case as a dict, with some tables changed (for bad-input tests)."""
+    d = {
+        "name": "seed",
+        "plant": {"A_m": [[-10.0, -50.0], [1.0, 0.0]], "B_1": [[2000.0], [0.0]], "C": [[0.0, 1.0]]},
+        "controller": {"law": "dcgain", "Ts": 1e-3, "omega_matched": 40.0, "omega_unmatched": 40.0},
+        "uncertainty": {"f1": 0.05, "f2": 0.001},
+        "reference": {"signal": "step", "t0": 2.0, "amplitude": 1.0},
+        "simulation": {"t_final": 10.0, "x0": [0.0, 0.0]},
+    }
+    for name, values in tables.items():
+        if values is None:
+            d.pop(name)
+        else:
+            d[name] = {**d.get(name, {}), **values}
+    return d
+
+
+def assert_allclose(a, b, rtol=0.0, atol=0.0):
+    np.testing.assert_allclose(a, b, rtol=rtol, atol=atol)

@@ -1,0 +1,99 @@
+"""An independent implementation of the sampled-data L1 loop, for cross-checks.
+
+Written from the equations (paper Eq. 1, 3, 4, 17, 20; SPEC §4) with scipy's
+``cont2discrete`` for every zero-order hold and python-control's transfer-function
+algebra for the original law: it shares no code with l1sym.  Exact for constant
+uncertainty (the plant is discretised, not integrated).
+"""
+import control as ct
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+
+def zoh(A, B, h):
+    n = A.shape[0]
+    Ad, Bd, *_ = scipy.signal.cont2discrete((A, B, np.eye(n), np.zeros((n, B.shape[1]))), h, method="zoh")
+    return Ad, Bd
+
+
+def lowpass_ss(w, m):
+    return ct.ss(-w * np.eye(m), w * np.eye(m), np.eye(m), np.zeros((m, m)))
+
+
+def law_ss(law, A_m, B_1, B_2, C, w1, w2):
+    """u_a = law(sigma_hat) as a python-control StateSpace (continuous)."""
+    n, m = B_1.shape
+    S1 = np.hstack([np.eye(m), np.zeros((m, n - m))])
+    S2 = np.hstack([np.zeros((n - m, m)), np.eye(n - m)])
+    matched = -lowpass_ss(w1, m) * ct.ss([], [], [], S1)
+    if law == "matched":
+        return matched
+    H1dc = -C @ np.linalg.solve(A_m, B_1)
+    H2 = ct.ss(A_m, B_2, C, np.zeros((m, n - m)))
+    if law == "dcgain":
+        unmatched = lowpass_ss(w2, m) * ct.ss([], [], [], np.linalg.inv(H1dc)) * H2 * ct.ss([], [], [], S2)
+        return matched - unmatched
+    assert law == "original" and m == 1
+    H1_tf = ct.ss2tf(ct.ss(A_m, B_1, C, 0))
+    s = ct.tf("s")
+    parts = []
+    for j in range(n - m):
+        H2_tf = ct.ss2tf(ct.ss(A_m, B_2[:, [j]], C, 0))
+        G = ct.minreal(w2 / (s + w2) * H2_tf / H1_tf, verbose=False)
+        parts.append(ct.tf2ss(G))
+    unmatched = parts[0] if len(parts) == 1 else ct.append(*parts) 
+    if len(parts) > 1:
+        unmatched = ct.ss(unmatched.A, unmatched.B, np.ones((1, len(parts))) @ unmatched.C,
+                          np.ones((1, len(parts))) @ unmatched.D)
+    return matched - unmatched * ct.ss([], [], [], S2)
+
+
+def simulate_reference(A_m, B_1, C, law, Ts, w1, w2, L_p, f, r, *, B_2=None, Lam=None, x0=None, tau=0.0):
+    """Constant f = [f1; f2]; r (k x m) samples; returns (x, u_a, sigma_hat) rows at t_k."""
+    n, m = B_1.shape
+    if B_2 is None:
+        B_2 = scipy.linalg.null_space(B_1.T)
+        for j in range(B_2.shape[1]):
+            if B_2[np.argmax(np.abs(B_2[:, j])), j] < 0:
+                B_2[:, j] *= -1
+    B = np.hstack([B_1, B_2])
+    Lam = np.eye(m) if Lam is None else Lam
+    K_r = np.linalg.inv(-C @ np.linalg.solve(A_m, B_1))
+    A_s = A_m + L_p
+    e_s, Bs = zoh(A_s, np.eye(n), Ts)
+    gain = -np.linalg.inv(B) @ np.linalg.inv(Bs) @ e_s
+    if law == "none":
+        Lq = ct.ss([], [], [], np.zeros((m, n)))
+    else:
+        Lq = law_ss(law, A_m, B_1, B_2, C, w1, w2)
+    nf = Lq.nstates
+    Fd, Gd = zoh(Lq.A, Lq.B, Ts) if nf else (np.zeros((0, 0)), np.zeros((0, n)))
+    # plant: xdot = A_m x + [B_1 K_r, B_1 Lam, B f] [r; u; 1]
+    G = np.hstack([B_1 @ K_r, B_1 @ Lam, (B @ f).reshape(-1, 1)])
+    d = int(np.floor(tau / Ts + 1e-9)); delta = tau - d * Ts
+    if delta < 1e-9 * Ts:
+        delta = 0.0
+    k = r.shape[0]
+    x = np.zeros(n) if x0 is None else np.array(x0, float)
+    xhat, q = x.copy(), np.zeros(nf)
+    us = []
+    X, U, S = [], [], []
+    for i in range(k):
+        sig = gain @ (xhat - x)
+        u = (Lq.C @ q if nf else np.zeros(m)) + Lq.D @ sig
+        us.append(u)
+        X.append(x.copy()); U.append(u); S.append(sig)
+        past = lambda j: us[i - j] if i - j >= 0 else np.zeros(m)
+        xhat = e_s @ xhat + Bs @ (B_1 @ (K_r @ r[i] + u) + B @ sig - L_p @ x)
+        if nf:
+            q = Fd @ q + Gd @ sig
+        if delta > 0:
+            Ad1, Bd1 = zoh(A_m, G, delta)
+            x = Ad1 @ x + Bd1 @ np.concatenate([r[i], past(d + 1), [1.0]])
+            Ad2, Bd2 = zoh(A_m, G, Ts - delta)
+            x = Ad2 @ x + Bd2 @ np.concatenate([r[i], past(d), [1.0]])
+        else:
+            Ad, Bd = zoh(A_m, G, Ts)
+            x = Ad @ x + Bd @ np.concatenate([r[i], past(d), [1.0]])
+    return np.array(X), np.array(U), np.array(S)

@@ -1,0 +1,97 @@
+"""The sampled-data simulator against an independent implementation (SPEC §4)."""
+import numpy as np
+import pytest
+
+from l1sym.config import config_from_dict
+from l1sym.controller import controller_from_config
+from l1sym.plant import uncertainty_from_config
+from l1sym.simulate import simulate, simulate_config, split_delay
+from l1sym._validation import ConfigError
+from conftest import MIMO, seed_dict
+from reference_impl import simulate_reference
+
+
+def _reference(cfg, law, **kw):
+    p, c, u = cfg.plant, cfg.controller, cfg.uncertainty
+    n, m = p.B_1.shape
+    ctrl = controller_from_config(cfg, law)
+    f = np.concatenate([np.broadcast_to(np.array(u.f1, float), (m,)),
+                        np.broadcast_to(np.array(u.f2, float), (n - m,))])
+    res = simulate_config(cfg, law, **kw)
+    L_p = np.zeros((n, n)) if c.L_p is None else c.L_p
+    Lam = np.array(u.input_gain, float)
+    Lam = Lam.item() * np.eye(m) if Lam.size == 1 else Lam
+    ref = simulate_reference(p.A_m, p.B_1, p.C, law, c.Ts, c.omega_matched, c.omega_unmatched, L_p, f,
+                             res.r, Lam=Lam, x0=cfg.simulation.x0, tau=u.input_delay)
+    return res, ref
+
+
+@pytest.mark.parametrize("law", ["none", "matched", "original", "dcgain"])
+def test_seed_matches_independent_zoh(seed, law):
+    cfg = seed.replace(controller={"L_p": -50.0 * np.eye(2)}, simulation={"t_final": 4.0})
+    res, (X, U, S) = _reference(cfg, law)
+    np.testing.assert_allclose(res.x, X, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(res.u_a, U, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(res.sigma_hat, S, atol=1e-8 * 2000, rtol=0)
+
+
+@pytest.mark.parametrize("law", ["none", "matched", "dcgain"])
+def test_two_input_case_matches_independent_zoh(mimo, law):
+    res, (X, U, S) = _reference(mimo, law)
+    np.testing.assert_allclose(res.x, X, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(res.u_a, U, atol=1e-8, rtol=0)
+
+
+@pytest.mark.parametrize("tau", [3e-3, 2.4e-3, 0.6e-3])
+def test_input_delay_exact_whole_and_fractional(seed, tau):
+    cfg = seed.replace(uncertainty={"input_delay": tau, "input_gain": 0.7}, simulation={"t_final": 3.0})
+    res, (X, U, S) = _reference(cfg, "dcgain")
+    np.testing.assert_allclose(res.x, X, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(res.u_a, U, atol=1e-8, rtol=0)
+
+
+def test_split_delay():
+    assert split_delay(3e-3, 1e-3) == (3, 0.0)
+    d, delta = split_delay(2.4e-3, 1e-3)
+    assert d == 2 and delta == pytest.approx(0.4e-3, abs=1e-15)
+
+
+def test_rk4_agrees_with_cvodes_on_nonlinear_uncertainty(seed):
+    cfg = seed.replace(uncertainty={"f1": "0.05*sin(3*t) + 0.02*x[1]**2", "f2": "0.01*tanh(x[0])"},
+                       simulation={"t_final": 3.0})
+    a = simulate_config(cfg, "dcgain")
+    b = simulate_config(cfg, "dcgain", integrator="cvodes")
+    np.testing.assert_allclose(a.x, b.x, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(a.u_a, b.u_a, atol=1e-8, rtol=0)
+
+
+def test_jit_backend_equals_vm(seed):
+    cfg = seed.replace(simulation={"t_final": 2.0})
+    a = simulate_config(cfg, "original", backend="vm")
+    b = simulate_config(cfg, "original", backend="jit")
+    assert b.info["backend"] == "jit"
+    np.testing.assert_allclose(a.u_a, b.u_a, atol=1e-13, rtol=0)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-13, rtol=0)
+
+
+def test_rows_are_values_at_sample_times(seed):
+    res = simulate_config(seed.replace(simulation={"t_final": 0.05}), "dcgain")
+    assert res.t.shape == (51,)
+    np.testing.assert_allclose(res.t[1] - res.t[0], 1e-3, rtol=1e-12)
+    np.testing.assert_allclose(res.x[0], [0.0, 0.0], atol=0)
+    assert res.u_a[0, 0] == 0.0  # filters start at rest and sigma_hat_0 = 0 (xhat_0 = x_0)
+
+
+def test_delay_longer_than_run_refused(seed):
+    cfg = seed.replace(uncertainty={"input_delay": 20.0})
+    with pytest.raises(ConfigError, match=r"input_delay \(20 s\) must be shorter than the run \(10 s\)"):
+        simulate_config(cfg, "dcgain")
+
+
+def test_ramp_reference_and_lag(seed):
+    from l1sym.metrics import run_metrics
+    cfg = seed.replace(reference={"signal": "ramp"}, uncertainty={"f1": 0.0, "f2": 0.0})
+    res = simulate_config(cfg, "none")
+    m = run_metrics(res, t0=2.0, signal="ramp")
+    # type-1 tracking of a unit ramp by 50/(s^2+10s+50) * ... lag = 10/50 = 0.2 s, plus half a sample of hold
+    assert m["channels"][0]["lag_s"] == pytest.approx(0.2 + 0.5e-3, abs=2e-4)
