@@ -25,11 +25,13 @@ def step_metrics(t: np.ndarray, y: np.ndarray, t0: float, *, band: float = 0.02)
     """
     i0 = int(np.searchsorted(t, t0 - 1e-12))
     ts, ys = t[i0:], y[i0:]
+    nan = float("nan")
+    if ts.size < 2:  # the step comes after the run
+        return {"overshoot_pct": nan, "rise_time_s": nan, "settling_time_s": nan, "peak": nan}
     y_init, y_final = float(ys[0]), float(ys[-1])
     span = y_final - y_init
-    if ts.size < 2 or abs(span) < 1e-12:
-        return {"overshoot_pct": float("nan"), "rise_time_s": float("nan"),
-                "settling_time_s": float("nan"), "peak": float(np.max(ys))}
+    if abs(span) < 1e-12:
+        return {"overshoot_pct": nan, "rise_time_s": nan, "settling_time_s": nan, "peak": float(np.max(ys))}
     sign = np.sign(span)
     peak = float(np.max(sign * (ys - y_final)))
     frac = (ys - y_init) / span

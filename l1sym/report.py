@@ -18,7 +18,7 @@ import numpy as np
 from ._validation import ConfigError
 
 __all__ = ["pyplot", "plot_runs", "markdown_table", "write_text_atomic", "write_json_atomic",
-           "discover_studies", "run_studies", "machine_line"]
+           "jsonable", "discover_studies", "run_studies", "machine_line"]
 
 
 def pyplot():
@@ -92,8 +92,24 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     return path
 
 
+def jsonable(data: Any) -> Any:
+    """``data`` with numpy values made plain and non-finite floats made ``None`` (JSON null)."""
+    if isinstance(data, dict):
+        return {k: jsonable(v) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [jsonable(v) for v in data]
+    if isinstance(data, np.ndarray):
+        return jsonable(data.tolist())
+    if isinstance(data, (float, np.floating)):
+        return float(data) if np.isfinite(data) else None
+    if isinstance(data, np.integer):
+        return int(data)
+    return data
+
+
 def write_json_atomic(path: str | Path, data: Any) -> Path:
-    return write_text_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
+    """Write ``data`` as JSON (NaN and infinities as null) through a temporary file."""
+    return write_text_atomic(path, json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")
 
 
 def machine_line() -> str:

@@ -1,0 +1,155 @@
+"""Config loading and every bad input of the foundation issue, with its message pinned."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from l1sym.config import SEED_CONFIG_TEXT, config_from_dict, default_config, loads_config
+from l1sym.controller import controller_from_config
+from l1sym.plant import uncertainty_from_config
+from l1sym.simulate import simulate_config
+from l1sym._validation import L1symError
+from conftest import seed_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_builtin_seed_equals_analysis_case():
+    assert (ROOT / "analysis" / "cases" / "seed_siso.toml").read_text() == SEED_CONFIG_TEXT
+
+
+def test_seed_values():
+    cfg = default_config()
+    assert cfg.name == "seed-siso" and cfg.controller.law == "dcgain"
+    np.testing.assert_array_equal(cfg.plant.A_m, [[-10.0, -50.0], [1.0, 0.0]])
+
+
+def _build(d):
+    """Everything the CLI does before it writes anything."""
+    cfg = config_from_dict(d)
+    ctrl = controller_from_config(cfg)
+    uncertainty_from_config(cfg.uncertainty, ctrl.model)
+    return cfg
+
+
+BAD = [
+    # (what, dict changes, message)
+    ("B_1 wrong shape", dict(plant={"B_1": [[1.0], [0.0], [0.0]]}),
+     r"plant.B_1 must be \(2, m\) to match A_m \(2, 2\); got \(3, 1\)"),
+    ("C wrong shape", dict(plant={"C": [[0.0, 1.0, 0.0]]}), r"plant.C must be \(1, 2\); got \(1, 3\)"),
+    ("string matrix", dict(plant={"A_m": "eye(2)"}), r"plant.A_m must be a matrix of numbers; got the string 'eye\(2\)'"),
+    ("ragged matrix", dict(plant={"A_m": [[1.0, 2.0], [3.0]]}), r"plant.A_m must be a matrix of numbers \(a list of equal-length rows\)"),
+    ("nan", dict(plant={"A_m": [[-10.0, float("nan")], [1.0, 0.0]]}), r"plant.A_m must contain only finite numbers"),
+    ("inf", dict(controller={"L_p": [[float("inf"), 0.0], [0.0, 0.0]]}), r"controller.L_p must contain only finite numbers"),
+    ("non-Hurwitz A_m", dict(plant={"A_m": [[10.0, -50.0], [1.0, 0.0]]}), r"A_m must be Hurwitz"),
+    ("non-Hurwitz A_s", dict(controller={"L_p": [[0.0, 0.0], [0.0, 30.0]]}), r"A_s = A_m \+ L_p must be Hurwitz"),
+    ("rank-deficient B", dict(plant={"B_2": [[1.0], [0.0]]}), r"\[B_1 B_2\] must be invertible \(full rank 2\); got rank 1"),
+    ("singular H1(0)", dict(plant={"C": [[1.0, 0.0]]}), r"H1\(0\) = -C A_m\^-1 B_1 must be invertible"),
+    ("Ts = 0", dict(controller={"Ts": 0.0}), r"controller.Ts must be > 0; got 0"),
+    ("Ts < 0", dict(controller={"Ts": -1e-3}), r"controller.Ts must be > 0; got -0.001"),
+    ("omega <= 0", dict(controller={"omega_matched": -4.0}), r"controller.omega_matched must be > 0; got -4"),
+    ("Ts a string", dict(controller={"Ts": "fast"}), r"controller.Ts must be a number; got the string 'fast'"),
+    ("unknown law", dict(controller={"law": "dc_gain"}), r"controller.law must be one of none, matched, original, dcgain; got 'dc_gain' \(did you mean 'dcgain'\?\)"),
+    ("unknown key", dict(controller={"omega_match": 3.0}), r"unknown key 'omega_match' in \[controller\]; did you mean 'omega_matched'\?"),
+    ("unknown table", dict(simulaton={"t_final": 1.0}), r"unknown key 'simulaton' in config; did you mean 'simulation'\?"),
+    ("expression syntax", dict(uncertainty={"f1": "0.05*sin(t"}), r"uncertainty.f1: expression '0.05\*sin\(t' does not parse"),
+    ("expression symbol", dict(uncertainty={"f1": "0.05*y"}), r"uncertainty.f1: unknown symbol 'y' in '0.05\*y'"),
+    ("expression index", dict(uncertainty={"f2": "x[2]"}), r"uncertainty.f2: x\[2\] is out of range in 'x\[2\]' \(the state has 2 entries"),
+    ("expression call", dict(uncertainty={"f1": "__import__('os')"}), r"unknown symbol '__import__'"),
+    ("f2 wrong length", dict(uncertainty={"f2": [0.1, 0.2]}), r"uncertainty.f2 must have 1 entries \(or one, applied to all\); got 2"),
+    ("input gain shape", dict(uncertainty={"input_gain": [[1.0, 0.0], [0.0, 1.0]]}), r"uncertainty.input_gain must be a number or \(1, 1\); got \(2, 2\)"),
+    ("negative delay", dict(uncertainty={"input_delay": -0.01}), r"uncertainty.input_delay must be >= 0; got -0.01"),
+    ("missing plant", dict(plant=None), r"missing table \[plant\]"),
+    ("x0 length", dict(simulation={"x0": [0.0, 0.0, 0.0]}), r"x0 must have 2 entries"),
+    ("filter order", dict(controller={"filter_order": 0}), r"controller.filter_order must be a whole number >= 1; got 0"),
+    ("both A_m and A_p", dict(plant={"A_p": [[0.0, 1.0], [0.0, 0.0]], "baseline_poles": [-1.0, -2.0]}),
+     r"\[plant\] needs exactly one of A_m"),
+]
+
+
+@pytest.mark.parametrize("what, changes, message", BAD, ids=[b[0] for b in BAD])
+def test_bad_input_refused(what, changes, message):
+    with pytest.raises(L1symError, match=message):
+        cfg = _build(seed_dict(**changes))
+        simulate_config(cfg.replace(simulation={"t_final": 0.01}))
+
+
+def test_malformed_toml():
+    with pytest.raises(L1symError, match=r"cfg.toml is not valid TOML"):
+        loads_config("name = \n[plant", source="cfg.toml")
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "l1sym.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+@pytest.mark.parametrize("what, changes, message", [BAD[0], BAD[6], BAD[14], BAD[18]],
+                         ids=[BAD[i][0] for i in (0, 6, 14, 18)])
+def test_cli_bad_input_one_line_exit_2_nothing_written(tmp_path, what, changes, message):
+    import tomllib  # noqa: F401  (the writer below emits valid TOML for these cases)
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(_to_toml(seed_dict(**changes)))
+    out = tmp_path / "out.json"
+    proc = _cli("simulate", str(cfg), "--json", str(out), "--plot", str(tmp_path / "p.png"))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("l1sym simulate: error: ")
+    import re
+    assert re.search(message, lines[0])
+    assert not out.exists() and not (tmp_path / "p.png").exists()
+
+
+def test_cli_malformed_toml_and_missing_file(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[plant\nA_m = 1")
+    proc = _cli("simulate", str(cfg))
+    assert proc.returncode == 2 and "is not valid TOML" in proc.stderr and "Traceback" not in proc.stderr
+    proc = _cli("simulate", str(tmp_path / "nope.toml"))
+    assert proc.returncode == 2 and "does not exist" in proc.stderr
+
+
+def _to_toml(d):
+    def val(v):
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        if isinstance(v, float) and not np.isfinite(v):
+            return "nan" if np.isnan(v) else ("inf" if v > 0 else "-inf")
+        return repr(v)
+    lines = [f"name = {val(d['name'])}"]
+    for table, values in d.items():
+        if table == "name":
+            continue
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {val(v)}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
+
+
+def test_cli_simulate_json_contract(tmp_path):
+    out = tmp_path / "run.json"
+    cfg = tmp_path / "short.toml"
+    d = seed_dict(simulation={"t_final": 0.5})
+    cfg.write_text(_to_toml(d))
+    proc = _cli("simulate", str(cfg), "--law", "original", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "final tracking error" in proc.stdout
+    data = json.loads(out.read_text())
+    k = 501
+    assert data["law"] == "original"
+    assert np.shape(data["t"]) == (k,)
+    assert np.shape(data["y"]) == (k, 1) and np.shape(data["u_a"]) == (k, 1)
+    assert np.shape(data["sigma_hat"]) == (k, 2) and np.shape(data["x"]) == (k, 2)
+    assert "channels" in data["metrics"]
+    # the JSON rows are the library's rows
+    res = simulate_config(config_from_dict(d), "original")
+    np.testing.assert_allclose(data["u_a"], res.u_a, rtol=0, atol=0)
+
+
+def test_cli_default_case_runs():
+    proc = _cli("simulate")
+    assert proc.returncode == 0 and "seed-siso: law dcgain" in proc.stdout
