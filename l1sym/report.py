@@ -120,12 +120,13 @@ def machine_line() -> str:
 
 
 def discover_studies(analysis_dir: str | Path) -> list[Path]:
-    """The study scripts of ``analysis_dir``: ``*.py`` files defining ``run(out_dir)``."""
+    """The study scripts under ``analysis_dir`` (benchmarks in sub-folders included): ``*.py``
+    files defining ``run(out_dir)``, top-level studies first."""
     analysis_dir = Path(analysis_dir)
     if not analysis_dir.is_dir():
         raise ConfigError(f"no study directory {str(analysis_dir)!r}: run 'l1sym report' from a checkout "
                           "of l1sym or pass --analysis DIR")
-    found = [p for p in sorted(analysis_dir.glob("*.py"))
+    found = [p for p in sorted(analysis_dir.rglob("*.py"), key=lambda p: (len(p.parts), p))
              if not p.name.startswith("_") and "def run(" in p.read_text(encoding="utf-8")]
     if not found:
         raise ConfigError(f"no study (a .py file defining run(out_dir)) in {str(analysis_dir)!r}")
