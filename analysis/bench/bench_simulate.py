@@ -96,9 +96,8 @@ def run(out_dir: Path) -> Path:
         f"- Machine: {machine_line()}.",
         "",
     ]
-    print("\n".join(text))
     return write_text_atomic(Path(out_dir) / "bench_simulate.md", "\n".join(text))
 
 
 if __name__ == "__main__":
-    run(ROOT / "reports")
+    print(run(ROOT / "reports").read_text())
