@@ -59,6 +59,12 @@ def plot_runs(runs: Sequence[tuple[str, Any]], path: str | Path, *, title: str =
         ax.legend(fontsize=8, loc="best")
         if xlim:
             ax.set_xlim(*xlim)
+            shown = [ln.get_ydata()[(ln.get_xdata() >= xlim[0]) & (ln.get_xdata() <= xlim[1])]
+                     for ln in ax.get_lines()]
+            shown = np.concatenate([v for v in shown if v.size]) if shown else np.zeros(1)
+            lo, hi = float(np.min(shown)), float(np.max(shown))
+            pad = 0.08 * (hi - lo) if hi > lo else 0.1 * max(1.0, abs(hi))
+            ax.set_ylim(lo - pad, hi + pad)
     axes[-1, 0].set_xlabel("t [s]")
     if title:
         axes[0, 0].set_title(title)
