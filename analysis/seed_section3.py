@@ -215,7 +215,7 @@ def run(out_dir: Path, progress: bool = True) -> Path:
               else "the higher overshoot does not hold")
            + (" and so does the slower settling." if late_m['dcgain']['settling_time_s']
               > late_m['original']['settling_time_s'] else
-              ", the slower settling does not (the modified law's larger overshoot decays into the band sooner)."),
+              ", the slower settling does not."),
            "",
            "![late](seed_late_uncertainty.png)",
            "",
