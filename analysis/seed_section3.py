@@ -221,7 +221,7 @@ def run(out_dir: Path, progress: bool = True) -> Path:
            "",
            "## Where the claims hold: omega x Ts sweep", "",
            "Ratios dcgain / original (> 1: the modified law is worse) of the uncertainty transient's peak and "
-           f"of u_a's settling time, t_final = 8 s, L_p = 0:", "",
+           "of u_a's settling time, t_final = 8 s, L_p = 0:", "",
            "![sweep](seed_sweep_omega_Ts.png)", "",
            f"- The modified law's transient peak is at least the original's in {int(worse_peak.sum())} of "
            f"{worse_peak.size} grid points (ratio {np.nanmin(peak_ratio):.3f} to {np.nanmax(peak_ratio):.3f}); "

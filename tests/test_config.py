@@ -1,5 +1,6 @@
 """Config loading and every bad input of the foundation issue, with its message pinned."""
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -89,7 +90,6 @@ def _cli(*args, cwd=None):
 @pytest.mark.parametrize("what, changes, message", [BAD[0], BAD[6], BAD[14], BAD[18]],
                          ids=[BAD[i][0] for i in (0, 6, 14, 18)])
 def test_cli_bad_input_one_line_exit_2_nothing_written(tmp_path, what, changes, message):
-    import tomllib  # noqa: F401  (the writer below emits valid TOML for these cases)
     cfg = tmp_path / "bad.toml"
     cfg.write_text(_to_toml(seed_dict(**changes)))
     out = tmp_path / "out.json"
@@ -98,7 +98,6 @@ def test_cli_bad_input_one_line_exit_2_nothing_written(tmp_path, what, changes, 
     assert "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("l1sym simulate: error: ")
-    import re
     assert re.search(message, lines[0])
     assert not out.exists() and not (tmp_path / "p.png").exists()
 

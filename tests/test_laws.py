@@ -6,12 +6,10 @@ import pytest
 import scipy.signal
 from hypothesis import given, settings, strategies as st
 
-from l1sym.config import config_from_dict
 from l1sym.laws import build_law, lowpass
 from l1sym.model import design_model, design_model_from_config
 from l1sym.simulate import simulate_config
 from l1sym._validation import RealisationError, UnstableRealisationWarning
-from conftest import seed_dict
 
 #: third-order chain, H1 = 1/((s+1)(s+2)(s+3)): H1^-1 H2 has two more zeros than poles
 CHAIN = dict(A_m=[[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-6.0, -11.0, -6.0]], B_1=[[0.0], [0.0], [1.0]],

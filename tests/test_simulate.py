@@ -2,19 +2,14 @@
 import numpy as np
 import pytest
 
-from l1sym.config import config_from_dict
-from l1sym.controller import controller_from_config
-from l1sym.plant import uncertainty_from_config
-from l1sym.simulate import simulate, simulate_config, split_delay
+from l1sym.simulate import simulate_config, split_delay
 from l1sym._validation import ConfigError
-from conftest import MIMO, seed_dict
 from reference_impl import simulate_reference
 
 
 def _reference(cfg, law, **kw):
     p, c, u = cfg.plant, cfg.controller, cfg.uncertainty
     n, m = p.B_1.shape
-    ctrl = controller_from_config(cfg, law)
     f = np.concatenate([np.broadcast_to(np.array(u.f1, float), (m,)),
                         np.broadcast_to(np.array(u.f2, float), (n - m,))])
     res = simulate_config(cfg, law, **kw)

@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 
 from l1sym import controller_from_config, default_config, simulate_config
 from l1sym.adaptation import zoh_matrices
@@ -30,7 +29,7 @@ REPEATS = 5
 def numpy_loop(ctrl, f, r, x0):
     """The same semantics as l1sym (SPEC §4), one Python iteration per sample, exact ZOH."""
     model, ad, law = ctrl.model, ctrl.adaptation, ctrl.law.block
-    n, m, Ts = model.n, model.m, ctrl.Ts
+    m, Ts = model.m, ctrl.Ts
     Ap, Phip = zoh_matrices(model.A_m, Ts)
     Fd, Phif = zoh_matrices(law.A, Ts)
     Gd = Phif @ law.B
