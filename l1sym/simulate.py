@@ -68,7 +68,7 @@ def split_delay(tau: float, Ts: float) -> tuple[int, float]:
 
 
 def closed_loop_step(controller: DiscreteController, unc: Uncertainty, *, integrator: str = "rk4",
-                     substeps: int | None = None) -> tuple[ca.Function, int]:
+                     substeps: int = 2) -> tuple[ca.Function, int]:
     """One sample of the closed loop as a CasADi Function.
 
     Returns
@@ -87,8 +87,6 @@ def closed_loop_step(controller: DiscreteController, unc: Uncertainty, *, integr
     """
     model, Ts = controller.model, controller.Ts
     n, m, nq = model.n, model.m, controller.n_q
-    if substeps is None:
-        substeps = default_substeps(model, Ts)
     F = plant_integrator(model, unc, integrator=integrator, substeps=substeps)
     d, delta = split_delay(unc.tau, Ts)
     L = d + (1 if delta > 0 else 0)
@@ -168,6 +166,8 @@ def simulate(controller: DiscreteController, unc: Uncertainty, r: np.ndarray, *,
     if backend == "jit" and not has_cc:
         raise ConfigError("simulation.backend 'jit' needs a C compiler (gcc or cc) on the PATH")
     start = time.perf_counter()
+    if substeps is None:
+        substeps = default_substeps(model, Ts)
     loop, L = closed_loop_step(controller, unc, integrator=integrator, substeps=substeps)
     chunk = min(k, CHUNK if backend == "vm" else 10 * CHUNK)
     workdir = tempfile.mkdtemp(prefix="l1sym-jit-") if backend == "jit" else None
@@ -182,14 +182,10 @@ def simulate(controller: DiscreteController, unc: Uncertainty, r: np.ndarray, *,
             e = min(s + chunk, k)
             tt[0, :e - s] = t[s:e]
             rr[:, :e - s] = r[s:e].T
-            if e - s < chunk:  # last, partial chunk: the padding samples are computed and dropped
-                tt[0, e - s:] = t[e - 1]
-                rr[:, e - s:] = r[e - 1, :, None]
-                z_end, out = run(z, tt, rr)
-                rows[:, s:e] = out.full()[:, :e - s]
-                break
+            tt[0, e - s:] = t[e - 1]  # a partial last chunk is padded: those samples are computed and dropped
+            rr[:, e - s:] = r[e - 1, :, None]
             z_end, out = run(z, tt, rr)
-            rows[:, s:e] = out.full()
+            rows[:, s:e] = out.full()[:, :e - s]
             z = z_end.full().reshape(-1)
         done = time.perf_counter()
     finally:
@@ -197,7 +193,7 @@ def simulate(controller: DiscreteController, unc: Uncertainty, r: np.ndarray, *,
             shutil.rmtree(workdir, ignore_errors=True)
     x = rows[:n].T
     info = {"backend": backend, "integrator": integrator,
-            "substeps": substeps or default_substeps(model, Ts), "delay_line": L,
+            "substeps": substeps, "delay_line": L,
             "build_s": built - start, "run_s": done - built, "samples": k}
     return SimulationResult(t=t, x=x, y=x @ model.C.T, r=r, u_a=rows[n:n + m].T,
                             sigma_hat=rows[n + m:].T, law=controller.law.name, Ts=Ts, info=info)
