@@ -89,8 +89,9 @@ def run(out_dir: Path, progress: bool = True) -> Path:
     base = default_config().replace(controller={"law": "dcgain"})
     c = base.controller
     model = design_model_from_config(base.plant)
+    cases = _cases(base)
     results, rows = {}, []
-    for fig, (cfg, laws) in _cases(base).items():
+    for fig, (cfg, laws) in cases.items():
         for law in laws:
             res = simulate_config(cfg, law)
             results[fig, law] = res
@@ -106,7 +107,7 @@ def run(out_dir: Path, progress: bool = True) -> Path:
         "fig8_9": "Figs. 8-9: original vs inverse-DC-gain law, and their adaptive signals",
         "fig10": "Fig. 10: ramp with uncertainties, all laws",
     }
-    for fig, (cfg, laws) in _cases(base).items():
+    for fig, (cfg, laws) in cases.items():
         signals = ("y",) if fig in ("fig3", "fig4", "fig5") else ("y", "u_a")
         plot_runs([(LAW_LABEL[law], results[fig, law]) for law in laws], out_dir / f"seed_{fig}.png",
                   title=titles[fig], signals=signals)
@@ -177,7 +178,7 @@ def run(out_dir: Path, progress: bool = True) -> Path:
         "## Figures",
         "",
     ]
-    for fig in _cases(base):
+    for fig in cases:
         md += [f"![{titles[fig]}](seed_{fig}.png)", ""]
     md += ["![zoom](seed_fig8_9_zoom.png)", "",
            "## Metrics", "",
