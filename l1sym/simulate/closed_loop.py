@@ -109,6 +109,51 @@ def _runner(loop, plan, backend: str, k: int, stats: dict):
 
 
 @single_blas_call
+def _run_arguments(controller, plant, r, samples, x0, substeps, decimate, backend):
+    """The checked arguments of :func:`simulate`: ``(k, reference, x0, substeps)``, ``reference(index)`` the
+    (len, m) reference rows of the samples ``index`` (a slice or an index array)."""
+    n, m, Ts = plant.n, plant.m, controller.Ts
+    check_choice(backend, "simulation.backend", BACKENDS)
+    if not isinstance(controller, Controller) or not isinstance(plant, TruePlant):
+        raise ConfigTypeError(f"simulate needs a Controller and a TruePlant; got {type(controller).__name__} and "
+                              f"{type(plant).__name__}")
+    if controller.model.n != n or controller.model.m != m:
+        raise ConfigError(f"the controller is for n = {controller.model.n}, m = {controller.model.m}; the plant has "
+                          f"n = {n}, m = {m}")
+    if callable(r):
+        if samples is None:
+            raise ConfigError("simulate with a reference function needs samples")
+        k = int(samples)
+
+        def reference(index):
+            return np.asarray(r(np.arange(k)[index] * Ts), dtype=float)
+    else:
+        check_real(r, "r", "a (k, m) array")
+        r_arr = np.asarray(r, dtype=float)
+        if r_arr.ndim != 2 or r_arr.shape[1] != m:
+            raise ConfigError(f"r must be a (k, {m}) array of reference samples; got shape {r_arr.shape}")
+        k = r_arr.shape[0]
+
+        def reference(index):
+            return r_arr[index]
+    if k < 2:
+        raise ConfigError(f"the run must cover at least one sample period (Ts = {Ts:g} s); got {k} sample")
+    if plant.tau >= (k - 1) * Ts:
+        raise ConfigError(f"uncertainty.input_delay ({plant.tau:g} s) must be shorter than the run "
+                          f"({(k - 1) * Ts:g} s)")
+    x0 = plant.trim.copy() if x0 is None else as_vector(x0, "simulation.x0", n, broadcast=False)
+    if isinstance(decimate, bool) or not isinstance(decimate, (int, np.integer)) or decimate < 1:
+        raise ConfigError(f"decimate must be a whole number >= 1; got {decimate!r}")
+    if decimate >= k:
+        raise ConfigError(f"decimate {decimate} keeps only t = 0 of the run's {k} samples: give K < {k}")
+    if k > MAX_SAMPLES:
+        raise ConfigError(f"the run has {k:.3g} samples, more than the limit of {MAX_SAMPLES:.3g}: shorten the run or "
+                          "raise Ts")
+    if substeps is not None:
+        substeps = as_count(substeps, "simulation.substeps", 1, 10_000)
+    return k, reference, x0, substeps
+
+
 def simulate(controller: Controller, plant: TruePlant, r, *, samples: int | None = None, x0=None,
              integrator: str = "auto", substeps: int | None = None, backend: str = "auto",
              decimate: int = 1) -> SimulationResult:
@@ -142,39 +187,7 @@ def simulate(controller: Controller, plant: TruePlant, r, *, samples: int | None
     SimulationResult
     """
     n, m, Ts = plant.n, plant.m, controller.Ts
-    check_choice(backend, "simulation.backend", BACKENDS)
-    if callable(r):
-        if samples is None:
-            raise ConfigError("simulate with a reference function needs samples")
-        k, r_of = int(samples), r
-    else:
-        check_real(r, "r", "a (k, m) array")
-        r_arr = np.asarray(r, dtype=float)
-        if r_arr.ndim != 2 or r_arr.shape[1] != m:
-            raise ConfigError(f"r must be a (k, {m}) array of reference samples; got shape {r_arr.shape}")
-        k = r_arr.shape[0]
-        r_of = None
-    if k < 2:
-        raise ConfigError(f"the run must cover at least one sample period (Ts = {Ts:g} s); got {k} sample")
-    if plant.tau >= (k - 1) * Ts:
-        raise ConfigError(f"uncertainty.input_delay ({plant.tau:g} s) must be shorter than the run "
-                          f"({(k - 1) * Ts:g} s)")
-    x0 = plant.trim.copy() if x0 is None else as_vector(x0, "simulation.x0", n, broadcast=False)
-    if isinstance(decimate, bool) or not isinstance(decimate, (int, np.integer)) or decimate < 1:
-        raise ConfigError(f"decimate must be a whole number >= 1; got {decimate!r}")
-    if decimate >= k:
-        raise ConfigError(f"decimate {decimate} keeps only t = 0 of the run's {k} samples: give K < {k}")
-    if k > MAX_SAMPLES:
-        raise ConfigError(f"the run has {k:.3g} samples, more than the limit of {MAX_SAMPLES:.3g}: shorten the run or "
-                          "raise Ts")
-    if substeps is not None:
-        substeps = as_count(substeps, "simulation.substeps", 1, 10_000)
-    if not isinstance(controller, Controller) or not isinstance(plant, TruePlant):
-        raise ConfigTypeError(f"simulate needs a Controller and a TruePlant; got {type(controller).__name__} and "
-                              f"{type(plant).__name__}")
-    if controller.model.n != n or controller.model.m != m:
-        raise ConfigError(f"the controller is for n = {controller.model.n}, m = {controller.model.m}; the plant has "
-                          f"n = {n}, m = {m}")
+    k, reference, x0, substeps = _run_arguments(controller, plant, r, samples, x0, substeps, decimate, backend)
     start = time.perf_counter()
     loop, plan = loop_function(plant, controller, integrator=integrator, substeps=substeps)
     stats: dict[str, Any] = {}
@@ -185,8 +198,7 @@ def simulate(controller: Controller, plant: TruePlant, r, *, samples: int | None
 
     def inputs(s: int, e: int) -> list[np.ndarray]:
         t = np.arange(s, e) * Ts
-        rr = r_of(t) if r_of is not None else r_arr[s:e]
-        cols = [t.reshape(1, -1), np.asarray(rr, dtype=float).T]
+        cols = [t.reshape(1, -1), reference(slice(s, e)).T]
         if plan.forcing == "samples":
             cols.append(forcing_samples(plant_A, g, t, Ts).T)
         return cols
@@ -209,7 +221,7 @@ def simulate(controller: Controller, plant: TruePlant, r, *, samples: int | None
     keep = np.arange(0, k, decimate)
     t = keep * Ts
     part = {key: np.ascontiguousarray(rows[:, sl]) for key, sl in lay.items()}
-    r_kept = (np.asarray(r_of(t), dtype=float) if r_of is not None else r_arr[keep]) + plant.trim_output
+    r_kept = reference(keep) + plant.trim_output
     info = {"integrator": plan.integrator, "integrator_reason": plan.reason, "backend": backend,
             "substeps": plan.substeps, "delay_line": plan.lags, "loop_states": plan.n_z, "decimate": decimate, "samples": k,
             "samples_run": done, "build_s": built - start, "run_s": finished - built,

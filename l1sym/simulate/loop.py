@@ -118,32 +118,15 @@ def loop_function(plant: TruePlant, controller: Controller, *, integrator: str =
         mode, reason = "rk4", "the forcing varies in t, and each run's exact data hold a constant one: fixed-step RK4"
     L = delay_lags(plant.tau, Ts) if lags is None else int(lags)
     H = L + 1
-    forcing = "none"
+    forcing, F = "none", None
     if mode == "exact-zoh":
-        size = n * n + 3 * n * m + n + 2 * H
-        if per_run:
-            omega = ca.SX.sym("omega", size)
-        else:
-            zd = exact_data(plant, Ts)
-            wa, wb = zd.weights(L)
-            g = plant.forcing()
-            forcing = "samples" if plant.forcing_varies else "constant"
-            c0 = zd.Phi[0] @ np.asarray(g(0.0)).reshape(-1) if forcing == "constant" else np.zeros(n)
-            omega = ca.DM(np.concatenate([zd.Ad[0].ravel("F"), zd.Br[0].ravel("F"), zd.Ga[0].ravel("F"),
-                                          zd.Gb[0].ravel("F"), c0, wa[0], wb[0]]))
-        substeps = None
+        size, substeps = n * n + 3 * n * m + n + 2 * H, None
+        if not per_run:
+            omega, forcing = _exact_data(plant, Ts, L)
     else:
-        n_th = plant.n_theta
-        size = n_th + 1 + 2 * H
-        if per_run:
-            omega = ca.SX.sym("omega", size)
-        else:
-            d, delta = split_delay(plant.tau, Ts)
-            wa, wb = np.zeros(H), np.zeros(H)
-            wb[d] = 1.0
-            if delta > 0:
-                wa[d + 1] = 1.0
-            omega = ca.DM(np.concatenate([plant.theta0, [delta], wa, wb]))
+        size = plant.n_theta + 1 + 2 * H
+        if not per_run:
+            omega = ca.DM(np.concatenate([plant.theta0, *_integrated_data(plant.tau, Ts, H)]))
         if substeps is None:
             substeps = default_substeps(plant_jacobians_at(plant)["A"], Ts)
         F = integrator_step(plant.rhs, integrator=mode, substeps=substeps)
@@ -163,32 +146,15 @@ def loop_function(plant: TruePlant, controller: Controller, *, integrator: str =
     history = [u_a] + past  # history[j] = v_{k-j}
     inputs = [z, t, r]
     if mode == "exact-zoh":
-        k = 0
-
-        def take(count, rows=None, cols=None):
-            nonlocal k
-            block = omega[k:k + count]
-            k += count
-            return ca.reshape(block, rows, cols) if rows else block
-
-        Ad, Br, Ga, Gb = take(n * n, n, n), take(n * m, n, m), take(n * m, n, m), take(n * m, n, m)
-        c0, wa, wb = take(n), take(H), take(H)
-        va, vb = _select(wa, history, m), _select(wb, history, m)
-        x_next = ca.mtimes(Ad, x) + ca.mtimes(Br, r) + ca.mtimes(Ga, va) + ca.mtimes(Gb, vb) + c0
+        x_next, va, vb, delta_pos = _exact_crossing(omega, x, r, history, n, m, H)
         if forcing == "samples":
-            c = sym.sym("c", n)
-            x_next = x_next + c
-            inputs.append(c)
+            inputs.append(sym.sym("c", n))
+            x_next = x_next + inputs[-1]
         theta = plant.theta0
-        delta_pos = ca.sum1(wa) > 0
     else:
-        theta, delta = omega[:plant.n_theta], omega[plant.n_theta]
-        wa, wb = omega[plant.n_theta + 1:plant.n_theta + 1 + H], omega[plant.n_theta + 1 + H:]
-        va = sum((wa[j] * history[j] for j in range(H)), sym.zeros(m))
-        vb = sum((wb[j] * history[j] for j in range(H)), sym.zeros(m))
-        x_mid = F(x, t, delta, r, va, theta)
-        x_next = F(x_mid, t + delta, Ts - delta, r, vb, theta)
-        delta_pos = delta > 0
+        theta = omega[:plant.n_theta]
+        x_next, va, vb, delta_pos = _integrated_crossing(F, omega[plant.n_theta:], x, t, r, theta, history, Ts, m,
+                                                        H, sym)
     v_now = ca.if_else(delta_pos, va, vb)   # the input acting at t_k
     u = plant.command(t, x, v_now, r, theta)
     z_next = ca.vertcat(x_next, q_next, *history[:L], *([omega] if per_run else []))
@@ -196,6 +162,57 @@ def loop_function(plant: TruePlant, controller: Controller, *, integrator: str =
     names = ["z", "t", "r"] + (["c"] if len(inputs) == 4 else [])
     loop = ca.Function("loop", inputs, [z_next, row], names, ["z_next", "row"])
     return loop, LoopPlan(mode, reason, substeps, L, forcing, int(z.numel()), n_extra)
+
+
+def _exact_data(plant: TruePlant, Ts: float, L: int) -> tuple[ca.DM, str]:
+    """One run's exact data ``[Ad, Br, Ga, Gb, c0, w_a, w_b]`` (column-major) and how its forcing enters:
+    ``constant`` (in ``c0``) or ``samples`` (the loop's fourth input)."""
+    zd = exact_data(plant, Ts)
+    wa, wb = zd.weights(L)
+    forcing = "samples" if plant.forcing_varies else "constant"
+    c0 = zd.Phi[0] @ np.asarray(plant.forcing()(0.0)).reshape(-1) if forcing == "constant" else np.zeros(plant.n)
+    omega = ca.DM(np.concatenate([zd.Ad[0].ravel("F"), zd.Br[0].ravel("F"), zd.Ga[0].ravel("F"),
+                                  zd.Gb[0].ravel("F"), c0, wa[0], wb[0]]))
+    return omega, forcing
+
+
+def _integrated_data(tau: float, Ts: float, H: int) -> tuple[list[float], np.ndarray, np.ndarray]:
+    """``([delta], w_a, w_b)`` of an integrated loop: the fractional delay and which past inputs act before and
+    after it."""
+    d, delta = split_delay(tau, Ts)
+    wa, wb = np.zeros(H), np.zeros(H)
+    wb[d] = 1.0
+    if delta > 0:
+        wa[d + 1] = 1.0
+    return [delta], wa, wb
+
+
+def _exact_crossing(omega, x, r, history, n: int, m: int, H: int):
+    """``x_{k+1}`` by the exact data in ``omega``, the inputs acting before / after the fractional delay, and
+    whether there is one."""
+    k = 0
+
+    def take(count, rows=None, cols=None):
+        nonlocal k
+        block = omega[k:k + count]
+        k += count
+        return ca.reshape(block, rows, cols) if rows else block
+
+    Ad, Br, Ga, Gb = take(n * n, n, n), take(n * m, n, m), take(n * m, n, m), take(n * m, n, m)
+    c0, wa, wb = take(n), take(H), take(H)
+    va, vb = _select(wa, history, m), _select(wb, history, m)
+    x_next = ca.mtimes(Ad, x) + ca.mtimes(Br, r) + ca.mtimes(Ga, va) + ca.mtimes(Gb, vb) + c0
+    return x_next, va, vb, ca.sum1(wa) > 0
+
+
+def _integrated_crossing(F, data, x, t, r, theta, history, Ts: float, m: int, H: int, sym):
+    """``x_{k+1}`` by the integrator ``F`` over ``[t, t + delta)`` and ``[t + delta, t + Ts)``; ``data`` is
+    ``[delta, w_a, w_b]``."""
+    delta, wa, wb = data[0], data[1:1 + H], data[1 + H:]
+    va = sum((wa[j] * history[j] for j in range(H)), sym.zeros(m))
+    vb = sum((wb[j] * history[j] for j in range(H)), sym.zeros(m))
+    x_mid = F(x, t, delta, r, va, theta)
+    return F(x_mid, t + delta, Ts - delta, r, vb, theta), va, vb, delta > 0
 
 
 def closed_loop_step(controller: Controller, plant: TruePlant, **kwargs) -> tuple[ca.Function, LoopPlan]:
