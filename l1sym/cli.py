@@ -201,7 +201,13 @@ def cmd_margins(args, out) -> int:
     config = _load(args.config)
     laws = args.laws or ["original", "dcgain"]
     point = _point(args)
-    report = margins_config(config, laws, verify=args.verify, **point)
+    at = args.loop_break
+    if args.plot and at == "actuator" and config.controller.baseline == "continuous":
+        from .errors import ConfigError
+        raise ConfigError("--plot with --break actuator of a continuous baseline: broken at a continuous point the "
+                          "sampled-data loop has no frequency response to draw (its gain and delay margins are in "
+                          "the table and the JSON)")
+    report = margins_config(config, laws, verify=args.verify, loop_break=at, **point)
     if args.plot:
         if "schedule" in report:
             from .io.plots import plot_schedule
@@ -214,8 +220,8 @@ def cmd_margins(args, out) -> int:
                     if e.get("realisable"):
                         loops[law] = linearize_config(config, law, nominal=args.nominal, p=args.at, t=args.at_time,
                                                       x=args.at_state)
-            plot_loops(loops, report["laws"], args.plot, title=f"{config.name}: loop broken at the plant input",
-                       outputs=out)
+            plot_loops(loops, report["laws"], args.plot, title=f"{config.name}: loop broken at {report['loop_break_where']}",
+                       outputs=out, at=at)
     if args.json:
         out.write_json(args.json, report)
     print(format_margins(report))
@@ -320,6 +326,7 @@ def _point_args(p):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .analysis.margins import LOOP_BREAKS
     from .codegen.targets import TARGETS
     from .config import law_names
     from .simulate.sweep import EXECUTORS
@@ -351,9 +358,12 @@ def build_parser() -> argparse.ArgumentParser:
     _point_args(chk)
     chk.set_defaults(func=cmd_check)
 
-    mar = sub.add_parser("margins", help="gain, phase, delay and disk margins at the plant input")
+    mar = sub.add_parser("margins", help="gain, phase, delay and disk margins, with the requirement verdicts")
     _config_arg(mar)
     mar.add_argument("--laws", type=_laws, metavar="L1,L2", help="laws (default: original,dcgain)")
+    mar.add_argument("--break", dest="loop_break", choices=tuple(LOOP_BREAKS), default="adaptive",
+                     help="where the loop is broken: adaptive (u_a, default), actuator (the total plant input) or "
+                          "output (y)")
     mar.add_argument("--json", metavar="FILE", help="write the margins as JSON (SPEC §6)")
     mar.add_argument("--plot", metavar="FILE.png", help="Bode and Nyquist of the laws' loops overlaid")
     mar.add_argument("--verify", action="store_true",

@@ -36,8 +36,10 @@ class CStep:
         self.state = (self.ct * nq)()
         self._init = getattr(self.lib, f"{prefix}_init")
         self._step = getattr(self.lib, f"{prefix}_step_sigma")
+        self._command = getattr(self.lib, f"{prefix}_step_command")
         self._init.restype = ctypes.c_int
         self._step.restype = ctypes.c_int
+        self._command.restype = ctypes.c_int
         self.status = 0
         self.scheduled = scheduled
 
@@ -54,6 +56,14 @@ class CStep:
         self.status = self._step(ctypes.byref(self.state), self._arr(x, self.n), self._arr(r, self.m), *extra, u, s)
         return np.array(u[:], dtype=float), np.array(s[:], dtype=float)
 
+    def command(self, x, r, p=None):
+        """``<prefix>_step_command``: ``(u_a, u)``, u the total command."""
+        ua, u = (self.ct * self.m)(), (self.ct * self.m)()
+        extra = (self._arr([p], 1),) if self.scheduled else ()
+        self.status = self._command(ctypes.byref(self.state), self._arr(x, self.n), self._arr(r, self.m), *extra,
+                                    ua, u)
+        return np.array(ua[:], dtype=float), np.array(u[:], dtype=float)
+
     @property
     def q(self):
         return np.array(self.state[:], dtype=float)
@@ -64,7 +74,7 @@ def python_steps(controller, X, R, x0):
     q = controller.initial_state(x0)
     U, S, Q = [], [], []
     for x, r in zip(X, R):
-        q, u, s = (np.asarray(v).ravel() for v in controller.step(q, x, r))
+        q, u, s, _ = (np.asarray(v).ravel() for v in controller.step(q, x, r))
         U.append(u); S.append(s); Q.append(q)
     return np.array(U), np.array(S), np.array(Q)
 

@@ -221,7 +221,8 @@ def test_figures_positive_and_stable_between_builds(tmp_path, seed, target, real
         for v in (f.text, f.stack_bytes, f.static_instructions, f.qemu_instructions):
             assert isinstance(v, int) and v > 0
         assert f.data == 0 and f.bss == 0  # no mutable globals, no tables in RAM
-        assert f.functions == ("l1_step", "l1_step_sigma")
+        # l1_step and what it calls of the controller's own object (gcc may inline the shared core into it)
+        assert "l1_step" in f.functions and set(f.functions) <= {"l1_step", "l1_step_sigma", "step_core"}
         assert f.qemu_instructions_range[0] == f.qemu_instructions_range[1]  # straight-line code: one count
     keys = ("text", "data", "bss", "stack_bytes", "static_instructions", "qemu_instructions", "qemu_instructions_range")
     assert {k: getattr(a, k) for k in keys} == {k: getattr(b, k) for k in keys}

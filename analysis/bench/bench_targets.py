@@ -92,8 +92,8 @@ def run(out_dir: Path) -> Path:
         "-ffunction-sections`): no `.data`, no `.bss` (no mutable globals, no tables in RAM).",
         "- Stack: `-fstack-usage` / `-fcallgraph-info=su` frames of `l1_step` and the functions it calls, summed "
         "along the deepest path; libgcc's soft-float routines (M4 double) are not in it.",
-        "- Static: instructions of `l1_step` and `l1_step_sigma` in `objdump -d` (the CasADi arithmetic is inlined "
-        "into `l1_step_sigma`; its loops -- the finiteness checks, the state copy -- counted once).",
+        "- Static: instructions of `l1_step` and the controller functions it calls in `objdump -d` (gcc inlines "
+        "the CasADi arithmetic; its loops -- the finiteness checks, the state copy -- counted once).",
         "- QEMU: `-icount shift=10` makes every instruction advance virtual time by 1024 ns; the harness reads "
         "SysTick (25 MHz on the MPS2 boards, 25.6 ticks per instruction) around each `l1_step` call and subtracts "
         "two back-to-back reads. The figure equals a `-singlestep -d exec` trace of the same calls "

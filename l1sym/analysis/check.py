@@ -27,7 +27,7 @@ from ..design.blocks import Block
 from ..design.laws import LawBlock
 from ..design.model import DesignModel
 from ..errors import ConfigError, DimensionError, RealisationError, SamplingWarning, UnstableRealisationWarning
-from ..step.builder import Controller, build_controller
+from ..step.builder import Controller, controller_from_config
 from ..tolerances import UNIT_CIRCLE_TOL, ZERO_MATCH_RTOL
 from .assumptions import Verdict, assumption_1, assumption_2, assumption_3, assumption_4, assumption_5, h1_zeros
 from .integrity import loop_consistency, model_consistency, require_consistent
@@ -443,6 +443,7 @@ def _check(config: Config, design, p: float | None, nominal: bool, t: float, x) 
         "sampling": sampling_adequacy(adaptation, model, limit=chk.leakage_limit),
         "plant": {"input_gain": unc.Lambda.tolist(), "input_delay": unc.tau},
         "Ts": c.Ts,
+        "baseline": c.baseline,
     }
     f_const = [np.asarray(f(0.0, np.zeros(model.n))).reshape(-1) for f in (unc.f1, unc.f2)]
     if not any(_depends_any(f) for f in (unc.f1, unc.f2)):
@@ -456,9 +457,7 @@ def _check(config: Config, design, p: float | None, nominal: bool, t: float, x) 
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UnstableRealisationWarning)
-                controller = build_controller(design, law, c.Ts, omega_matched=c.omega_matched,
-                                              omega_unmatched=c.omega_unmatched, L_p=c.L_p,
-                                              filter_order=c.filter_order)
+                controller = controller_from_config(config, law, design=design)
         except RealisationError as exc:
             laws[law] = {"realisable": False, "internally_stable": None, "spectral_radius": None, "poles": [],
                          "unstable_controller_poles": [], "unstable_law_poles": [], "evidence": str(exc)}

@@ -14,7 +14,8 @@ Each check compares two independent computations of one quantity:
 * the plant's ZOH from the augmented exponential (scipy's Pade ``expm``) equals a Taylor
   scaling-and-squaring exponential of the same Jacobians (:func:`l1sym.zoh.zoh_sx`);
 * the closed-loop poles from the assembled matrix equal those of the broken loop ``L(z)`` closed
-  by unit negative feedback (an independent interconnection);
+  by unit negative feedback (an independent interconnection), at every discrete break (the adaptive
+  signal, the actuator of a digital baseline, the output);
 * (check only) the transmission zeros of ``H1`` by the deflated pencil and by AB08ND agree.
 """
 from __future__ import annotations
@@ -73,10 +74,10 @@ def loop_consistency(loops, controller, *, seed: int = 0) -> list[Consistency]:
     K = loops.controller
     n, m, nq = loops.n, loops.m, controller.n_q
     q, x, r = rng.normal(size=nq), rng.normal(size=n), rng.normal(size=m)
-    q_next, u_a, sigma = (np.asarray(v, dtype=float).ravel() for v in controller.step(q, x, r))
-    J = np.block([[K.A, K.B_x, K.B_r], [K.C_u, K.D_ux, K.D_ur], [K.C_s, K.D_sx, K.D_sr]])
+    q_next, u_a, sigma, u = (np.asarray(v, dtype=float).ravel() for v in controller.step(q, x, r))
+    J = np.block([[K.A, K.B_x, K.B_r], [K.C_u, K.D_ux, K.D_ur], [K.C_s, K.D_sx, K.D_sr], [K.C_c, K.D_cx, K.D_cr]])
     v = np.concatenate([q, x, r])
-    got = np.concatenate([q_next, u_a, sigma])
+    got = np.concatenate([q_next, u_a, sigma, u])
     # each row's error against the size of its own terms: a rounding-level bound, blind to no row
     terms = np.abs(J) @ np.abs(v)
     err = np.abs(got - J @ v) / np.maximum(terms, np.finfo(float).tiny)
@@ -90,16 +91,19 @@ def loop_consistency(loops, controller, *, seed: int = 0) -> list[Consistency]:
     scale = max(1.0, float(np.max(np.abs(Phi @ B))))
     out.append(_check("plant ZOH: Pade expm = Taylor scaling and squaring",
                       max(np.max(np.abs(P.A[:n, :n] - Ad)), np.max(np.abs(P.B_f[:n] - Phi @ B)) / scale), 1e-10))
-    # the closed loop again by another interconnection: L(z) closed by unit negative feedback
-    La, Lb, Lc, Ld = loops.loop_matrices()
-    closed = La - Lb @ np.linalg.solve(np.eye(m) + Ld, Lc)
-    poles = list(np.linalg.eigvals(loops.A_cl))
-    worst = 0.0
-    for pole in np.linalg.eigvals(closed):  # matched one to one, nearest first
-        d = [abs(pole - w) for w in poles]
-        worst = max(worst, min(d))
-        poles.pop(int(np.argmin(d)))
-    out.append(_check("closed-loop poles = L(z) closed by unit feedback", worst, 1e-8))
+    # the closed loop again by other interconnections: L(z) broken at each discrete point, closed by unit
+    # negative feedback
+    for at in loops.discrete_breaks():
+        La, Lb, Lc, Ld = loops.loop_matrices(at)
+        closed = La - Lb @ np.linalg.solve(np.eye(Lb.shape[1]) + Ld, Lc)
+        poles = list(np.linalg.eigvals(loops.A_cl))
+        worst = 0.0
+        for pole in np.linalg.eigvals(closed):  # matched one to one, nearest first
+            d = [abs(pole - w) for w in poles]
+            worst = max(worst, min(d))
+            poles.pop(int(np.argmin(d)))
+        name = "L(z)" if at == "adaptive" else f"L(z) broken at the {at}"
+        out.append(_check(f"closed-loop poles = {name} closed by unit feedback", worst, 1e-8))
     return [Consistency(f"{loops.law}: {c.name}", c.ok, c.value, c.tol) for c in out]
 
 

@@ -7,12 +7,18 @@ exactly (zero-order hold, input delay as a delay line, its fractional part by th
 z-transform: :func:`l1sym.plant.sampling.delayed_zoh`); the Jacobians of the controller step give the
 discrete controller.  Together, as ``control.StateSpace`` objects with ``dt = Ts``:
 
-* :meth:`LinearLoops.loop_at_input` the loop broken at the plant input (baseline loop closed);
+* :meth:`LinearLoops.loop_at_input` the loop broken at a discrete point (:data:`DISCRETE_BREAKS`): the
+  adaptive signal ``u_a`` (baseline loop closed; the default), the actuator (the whole command, a digital
+  baseline) or the output ``y`` the controller samples;
 * :meth:`LinearLoops.closed_loop` ``[r; f1; f2] -> [y; u_a; sigma_hat]``;
 * :func:`controller_ss` the controller alone, ``[x; r] -> [u_a; sigma_hat]``.
 
+What the plant receives is the controller's :attr:`~l1sym.step.builder.Controller.plant_input`: ``u_a`` with
+the paper's continuous baseline (inside the plant), the whole command ``u = -k_x x + K_r r + u_a`` with a
+digital baseline; the loop and closed-loop matrices take that row of the step's Jacobians.
+
 Sign convention of the broken loop: ``L(z)`` is returned for *negative* feedback, as python-control's
-``feedback`` and ``stability_margins`` expect: the loop closes with ``u = u_a = -L u``.
+``feedback`` and ``stability_margins`` expect: the loop closes with ``w = -L w`` at the break.
 """
 from __future__ import annotations
 
@@ -29,12 +35,20 @@ from ..step.builder import Controller
 from ..tolerances import EQUILIBRIUM_TOL
 
 __all__ = ["ControllerMatrices", "OperatingPoint", "LinearLoops", "controller_matrices", "operating_point",
-           "controller_ss", "linearize", "linearize_config", "frozen_in_time"]
+           "controller_ss", "linearize", "linearize_config", "frozen_in_time", "DISCRETE_BREAKS"]
+
+#: Where a discrete loop can be broken, and what is injected there.
+DISCRETE_BREAKS = {
+    "adaptive": "the adaptive signal u_a inside the controller (the baseline loop closed)",
+    "actuator": "the total plant input u, the whole command of a digital baseline",
+    "output": "the output y the controller samples (the y-part of its state measurement)",
+}
 
 
 @dataclass(frozen=True)
 class ControllerMatrices:
-    """``q+ = A q + B_x x + B_r r``, ``u_a = C_u q + D_ux x + D_ur r``, ``sigma_hat = C_s q + D_sx x + D_sr r``."""
+    """``q+ = A q + B_x x + B_r r``, ``u_a = C_u q + D_ux x + D_ur r``, ``sigma_hat = C_s q + D_sx x + D_sr r``,
+    the total command ``u = C_c q + D_cx x + D_cr r``; ``plant_input`` names the one the plant receives."""
 
     A: np.ndarray
     B_x: np.ndarray
@@ -45,7 +59,18 @@ class ControllerMatrices:
     C_s: np.ndarray
     D_sx: np.ndarray
     D_sr: np.ndarray
+    C_c: np.ndarray
+    D_cx: np.ndarray
+    D_cr: np.ndarray
     Ts: float
+    plant_input: str = "u_a"
+
+    @property
+    def input_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(C_v, D_vx, D_vr)`` of the plant's input ``v`` (``u_a`` or the total command ``u``)."""
+        if self.plant_input == "u":
+            return self.C_c, self.D_cx, self.D_cr
+        return self.C_u, self.D_ux, self.D_ur
 
 
 def controller_matrices(controller: Controller, q0=None, x0=None, r0=None, p=None) -> ControllerMatrices:
@@ -57,15 +82,17 @@ def controller_matrices(controller: Controller, q0=None, x0=None, r0=None, p=Non
         if p is None:
             raise ConfigError("the Jacobians of a scheduled step need p (freeze the controller, or give p)")
         args.append(ca.DM(float(p)))
-    q_next, u_a, sigma_hat = step(*args)
-    J = ca.Function("step_jacobian", [q, x, r], [ca.jacobian(ca.vertcat(q_next, u_a, sigma_hat), ca.vertcat(q, x, r))])
+    q_next, u_a, sigma_hat, u = step(*args)
+    J = ca.Function("step_jacobian", [q, x, r],
+                    [ca.jacobian(ca.vertcat(q_next, u_a, sigma_hat, u), ca.vertcat(q, x, r))])
     point = [np.zeros(step.size1_in(i)) if v is None else np.asarray(v, dtype=float)
              for i, v in enumerate((q0, x0, r0))]
     M = np.array(ca.densify(J(*point)).full())
-    rows = np.cumsum([0, q.numel(), controller.model.m, controller.model.n])
+    m = controller.model.m
+    rows = np.cumsum([0, q.numel(), m, controller.model.n, m])
     cols = np.cumsum([0, q.numel(), x.numel(), r.numel()])
-    mats = [M[rows[i]:rows[i + 1], cols[j]:cols[j + 1]] for i in range(3) for j in range(3)]
-    return ControllerMatrices(*mats, Ts=controller.Ts)
+    mats = [M[rows[i]:rows[i + 1], cols[j]:cols[j + 1]] for i in range(4) for j in range(3)]
+    return ControllerMatrices(*mats, Ts=controller.Ts, plant_input=controller.plant_input)
 
 
 def frozen_in_time(plant: TruePlant, t: float) -> TruePlant:
@@ -90,8 +117,9 @@ class OperatingPoint:
     ----------
     t : time the plant is frozen at, s
     x : plant state
-    u_a : the controller's output held there
+    u_a : the controller's adaptive output held there
     q : the controller's state
+    v : what the plant receives there (``u_a``, or the whole command with a digital baseline; default ``u_a``)
     p : the scheduling value of a frozen scheduled design (None otherwise)
     nominal : the design model with the uncertainty excluded (``--nominal``)
     how : ``equilibrium`` (solved; ``residual`` its error), ``trim`` (a nonlinear plant's trim; ``residual``
@@ -106,10 +134,15 @@ class OperatingPoint:
     nominal: bool = False
     how: str = "equilibrium"
     residual: float = 0.0
+    v: np.ndarray | None = None
+
+    @property
+    def plant_input(self) -> np.ndarray:
+        return self.u_a if self.v is None else self.v
 
     def as_dict(self) -> dict[str, Any]:
-        return {"t": self.t, "x": self.x.tolist(), "u_a": self.u_a.tolist(), "p": self.p, "nominal": self.nominal,
-                "how": self.how, "residual": self.residual}
+        return {"t": self.t, "x": self.x.tolist(), "u_a": self.u_a.tolist(), "u": self.plant_input.tolist(),
+                "p": self.p, "nominal": self.nominal, "how": self.how, "residual": self.residual}
 
 
 def operating_point(plant: TruePlant, controller: Controller, *, t: float = 0.0, x=None, p=None,
@@ -134,8 +167,10 @@ def operating_point(plant: TruePlant, controller: Controller, *, t: float = 0.0,
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.size != n or not np.all(np.isfinite(x)):
             raise ConfigError(f"the operating state must be {n} finite numbers; got {x.tolist()}")
-        return OperatingPoint(float(t), x, np.zeros(m), controller.initial_state(x - plant.trim), p, nominal, "given")
-    if plant.nonlinear is not None:
+        q = controller.initial_state(x - plant.trim)
+        return OperatingPoint(float(t), x, np.zeros(m), q, p, nominal, "given",
+                              v=_plant_input(controller, q, x - plant.trim, p, u_a_zero=True))
+    if plant.nonlinear is not None:   # at the trim every deviation is zero, the plant's input too
         f = plant.rhs(t, plant.trim, np.zeros(m), np.zeros(m), np.zeros(n), plant.theta0)
         return OperatingPoint(float(t), plant.trim.copy(), np.zeros(m), controller.initial_state(np.zeros(n)), p,
                               nominal, "trim", float(np.max(np.abs(np.asarray(f, dtype=float)))))
@@ -169,7 +204,19 @@ def operating_point(plant: TruePlant, controller: Controller, *, t: float = 0.0,
     q = z[n:n + controller.n_q]
     args = [q, xq - plant.trim, np.zeros(m)] + ([p] if controller.scheduled else [])
     u_a = np.asarray(controller.step(*args)[1], dtype=float).reshape(-1)
-    return OperatingPoint(float(t), xq, u_a, q, p, nominal, "equilibrium", res)
+    return OperatingPoint(float(t), xq, u_a, q, p, nominal, "equilibrium", res,
+                          v=_plant_input(controller, q, xq - plant.trim, p))
+
+
+def _plant_input(controller: Controller, q, x, p, *, u_a_zero: bool = False) -> np.ndarray:
+    """The plant's input at a point: the step's ``u_a`` or total command ``u`` (its baseline part alone when
+    ``u_a_zero``: a given state is linearised with the adaptive signal at rest)."""
+    m = controller.model.m
+    out = controller.step(q, x, np.zeros(m), *([p] if controller.scheduled else []))
+    u_a, u = (np.asarray(out[i], dtype=float).reshape(-1) for i in (1, 3))
+    if controller.plant_input == "u_a":
+        return np.zeros(m) if u_a_zero else u_a
+    return u - u_a if u_a_zero else u
 
 
 @dataclass(frozen=True)
@@ -197,6 +244,14 @@ class LinearLoops:
     discretise again and the exact delay margin rebuilds with more delay."""
     tau: float | np.ndarray = 0.0
     """The input delay the sampled plant was built with, s (one, or one per channel)."""
+    actuator: tuple[np.ndarray, np.ndarray] | None = None
+    """``(du/dx, du/dv)`` of the plant's actuator input ``u = command(t, x, v, r)`` at the point: where the loop
+    is broken at the continuous plant input (:mod:`l1sym.analysis.hybrid`)."""
+
+    @property
+    def baseline(self) -> str:
+        """``continuous`` (the plant receives ``u_a``) or ``digital`` (the whole command)."""
+        return "digital" if self.controller.plant_input == "u" else "continuous"
 
     @property
     def A_c(self) -> np.ndarray:
@@ -228,7 +283,8 @@ class LinearLoops:
     @property
     def A_cl(self) -> np.ndarray:
         K, P = self.controller, self.plant
-        return np.block([[P.A + P.B_u @ K.D_ux @ P.C_x, P.B_u @ K.C_u], [K.B_x @ P.C_x, K.A]])
+        C_v, D_vx, _ = K.input_rows
+        return np.block([[P.A + P.B_u @ D_vx @ P.C_x, P.B_u @ C_v], [K.B_x @ P.C_x, K.A]])
 
     def poles(self) -> np.ndarray:
         """Closed-loop poles (z-plane) of the full loop: plant, delay line, predictor, filters."""
@@ -242,18 +298,48 @@ class LinearLoops:
         K, P = self.controller, self.plant
         n, m, nq = self.n, self.m, K.A.shape[0]
         Cx = P.C_x
-        B = np.block([[P.B_r + P.B_u @ K.D_ur, P.B_f], [K.B_r, np.zeros((nq, n))]])
+        B = np.block([[P.B_r + P.B_u @ K.input_rows[2], P.B_f], [K.B_r, np.zeros((nq, n))]])
         C = np.block([[self.C_y @ Cx, np.zeros((m, nq))], [K.D_ux @ Cx, K.C_u], [K.D_sx @ Cx, K.C_s]])
         D = np.block([[np.zeros((m, m + n))], [K.D_ur, np.zeros((m, n))], [K.D_sr, np.zeros((n, n))]])
         return self.A_cl, B, C, D
 
-    def loop_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(A, B, C, D)`` of ``L(z)``, broken at the plant input, negative-feedback convention."""
+    def discrete_breaks(self) -> tuple[str, ...]:
+        """The :data:`DISCRETE_BREAKS` of this loop: the actuator is a discrete point for a digital baseline only
+        (a continuous baseline's plant input is continuous: :mod:`l1sym.analysis.hybrid`)."""
+        return ("adaptive", "actuator", "output") if self.baseline == "digital" else ("adaptive", "output")
+
+    def loop_matrices(self, at: str = "adaptive") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C, D)`` of ``L(z)`` broken at ``at`` (a key of :data:`DISCRETE_BREAKS`), negative feedback.
+
+        State ``[plant with delay line; controller]``, ``v = C_v q + D_vx x`` the plant input:
+
+        * ``adaptive``: ``w`` replaces ``u_a`` in ``v`` (the baseline part ``v - u_a`` stays closed), the loop
+          returns ``-u_a``;
+        * ``actuator``: ``w`` replaces ``v`` itself, the loop returns ``-v`` (a digital baseline's command);
+        * ``output``: the controller measures ``x_m = (I - C^+ C) x + C^+ w`` (``C^+`` the pseudo-inverse of
+          ``C = dy/dx``; for outputs that select states, ``w`` replaces their measurement), the loop returns
+          ``-y``.
+        """
+        if at not in self.discrete_breaks():
+            raise ValueError(f"no discrete break {at!r} for a {self.baseline} baseline; "
+                             f"choose from {', '.join(self.discrete_breaks())}")
         K, P = self.controller, self.plant
-        nq = K.A.shape[0]
-        A = np.block([[P.A, np.zeros((P.A.shape[0], nq))], [K.B_x @ P.C_x, K.A]])
-        B = np.vstack([P.B_u, np.zeros((nq, P.B_u.shape[1]))])
-        C = -np.hstack([K.D_ux @ P.C_x, K.C_u])
+        C_v, D_vx, _ = K.input_rows
+        nq, Cx, Bu = K.A.shape[0], P.C_x, P.B_u
+        if at == "output":
+            Cp = np.linalg.pinv(self.C_y)
+            Pi = np.eye(self.n) - Cp @ self.C_y
+            A = np.block([[P.A + Bu @ D_vx @ Pi @ Cx, Bu @ C_v], [K.B_x @ Pi @ Cx, K.A]])
+            B = np.vstack([Bu @ D_vx @ Cp, K.B_x @ Cp])
+            C = -np.hstack([self.C_y @ Cx, np.zeros((self.m, nq))])
+        elif at == "actuator":
+            A = np.block([[P.A, np.zeros((P.A.shape[0], nq))], [K.B_x @ Cx, K.A]])
+            B = np.vstack([Bu, np.zeros((nq, Bu.shape[1]))])
+            C = -np.hstack([D_vx @ Cx, C_v])
+        else:
+            A = np.block([[P.A + Bu @ (D_vx - K.D_ux) @ Cx, Bu @ (C_v - K.C_u)], [K.B_x @ Cx, K.A]])
+            B = np.vstack([Bu, np.zeros((nq, Bu.shape[1]))])
+            C = -np.hstack([K.D_ux @ Cx, K.C_u])
         return A, B, C, np.zeros((C.shape[0], B.shape[1]))
 
     def closed_loop(self):
@@ -265,13 +351,15 @@ class LinearLoops:
                      inputs=_names("r", m) + _names("f1", m) + _names("f2", n - m),
                      outputs=_names("y", m) + _names("u_a", m) + _names("sigma_hat", n), name=f"closed_loop_{self.law}")
 
-    def loop_at_input(self):
-        """``L(z)`` from the plant input ``u`` back to ``-u_a`` as a ``control.StateSpace``."""
+    def loop_at_input(self, at: str = "adaptive"):
+        """``L(z)`` broken at ``at`` (default the adaptive signal: from ``u_a`` back to ``-u_a``) as a
+        ``control.StateSpace``."""
         import control as ct
 
         m = self.m
-        return ct.ss(*self.loop_matrices(), self.Ts, inputs=_names("u", m), outputs=_names("-u_a", m),
-                     name=f"loop_{self.law}")
+        signal = {"adaptive": "u_a", "actuator": "u", "output": "y"}[at]
+        return ct.ss(*self.loop_matrices(at), self.Ts, inputs=_names(signal, m), outputs=_names(f"-{signal}", m),
+                     name=f"loop_{self.law}_{at}")
 
 
 def _names(prefix: str, k: int) -> list[str]:
@@ -313,15 +401,27 @@ def linearize(controller: Controller, plant: TruePlant | None = None, point: Ope
         raise ConfigError("linearize a frozen design: controller.frozen(p) and plant.frozen(p)")
     if point is None:
         point = operating_point(plant, controller)
+    if plant.baseline != controller.baseline:
+        raise ConfigError(f"the controller's baseline is {controller.baseline!r} and the plant's {plant.baseline!r}")
     frozen = frozen_in_time(plant, point.t)
-    J = frozen.jacobians()(point.t, point.x, point.u_a, np.zeros(plant.m), np.zeros(plant.n), plant.theta0)
+    v0, r0 = point.plant_input, np.zeros(plant.m)
+    J = frozen.jacobians()(point.t, point.x, v0, r0, np.zeros(plant.n), plant.theta0)
     A, B_v, B_r, B_d = (np.asarray(M, dtype=float) for M in J[:4])
+    actuator = _command_jacobians(frozen, point.t, point.x, v0, r0, plant.theta0)
     tau = plant.tau if tau is None else tau
     P = plant_matrices(A, B_v, B_r, B_d, controller.Ts, tau)
     xs = ca.SX.sym("x", plant.n)
     C_y = np.asarray(ca.Function("dy", [xs], [ca.jacobian(frozen.output(point.t, xs), xs)])(point.x), dtype=float)
     K = controller_matrices(controller, point.q, point.x - plant.trim, np.zeros(plant.m))
-    return LinearLoops(K, P, C_y, controller.law.name, point, (A, B_v, B_r, B_d), tau)
+    return LinearLoops(K, P, C_y, controller.law.name, point, (A, B_v, B_r, B_d), tau, actuator)
+
+
+def _command_jacobians(plant: TruePlant, t, x, v, r, theta) -> tuple[np.ndarray, np.ndarray]:
+    """``(du/dx, du/dv)`` of the plant's actuator input ``u = command(t, x, v, r, theta)`` at a point."""
+    xs, vs = ca.SX.sym("x", plant.n), ca.SX.sym("v", plant.m)
+    u = plant.command(t, xs, vs, r, theta)
+    J = ca.Function("command_jacobians", [xs, vs], [ca.jacobian(u, xs), ca.jacobian(u, vs)])
+    return tuple(np.asarray(ca.densify(M), dtype=float) for M in J(x, v))
 
 
 def linearize_config(config, law: str | None = None, *, nominal: bool = False, p: float | None = None,
@@ -330,15 +430,13 @@ def linearize_config(config, law: str | None = None, *, nominal: bool = False, p
     ``nominal``), a scheduled design frozen at ``p`` (default: its nominal p)."""
     from ..design.build import design_from_config
     from ..plant.true_plant import true_plant_from_config
-    from ..step.builder import build_controller
+    from ..step.builder import controller_from_config
 
     design = design_from_config(config)
     if design.scheduled:
         p = design.p_nominal if p is None else float(p)
         design = design.frozen(p)
-    c = config.controller
-    controller = build_controller(design, law or c.law, c.Ts, omega_matched=c.omega_matched,
-                                  omega_unmatched=c.omega_unmatched, L_p=c.L_p, filter_order=c.filter_order)
+    controller = controller_from_config(config, law, design=design)
     plant = true_plant_from_config(config, design)
     if nominal:
         plant = plant.without_uncertainty()

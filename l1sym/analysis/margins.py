@@ -1,5 +1,14 @@
-"""Margins of l1sym's sampled-data loops, broken at the plant input: the L1 glue around the engine
-:mod:`l1sym.analysis.allmargin`.
+"""Margins of l1sym's sampled-data loops, broken at the adaptive signal, the actuator or the output: the L1
+glue around the engine :mod:`l1sym.analysis.allmargin`.
+
+Where the loop is broken is an entry of :data:`LOOP_BREAKS` (``margins --break``):
+
+* ``adaptive`` (default, the paper's view): at the adaptive signal ``u_a``, the baseline loop closed;
+* ``actuator``: at the total plant input (the whole command).  With a digital baseline that is a discrete
+  point (the held command) and every margin is the engine's, exactly; with the paper's continuous baseline it
+  is a continuous point of a sampled-data loop (:mod:`l1sym.analysis.hybrid`: gain and delay margins of the
+  hybrid loop, no phase or disk margin);
+* ``output``: at the output y the controller samples (the y-part of its state measurement).
 
 The loop ``L(z)`` comes from :class:`l1sym.analysis.linearize.LinearLoops` (negative feedback, ``dt = Ts``);
 every number is made by :func:`l1sym.analysis.allmargin.allmargin` (gain margins decided by closed-loop
@@ -13,7 +22,13 @@ What is L1-specific stays here:
   sampled plant with an extra exact input delay (fractional samples by the modified z-transform, one channel
   at a time for m > 1) and ``delay_margin_s`` is the largest delay the closed loop tolerates;
   ``delay_margin_freq_s`` is the frequency-domain ``PM / omega`` beside it;
-* :func:`verify_margins`, the second-method checks, with that delay model.
+* :func:`verify_margins`, the second-method checks, with that delay model;
+* the requirement verdicts (:mod:`l1sym.analysis.requirements`) per law and channel.
+
+The exact delay model delays the plant's input, so it is the delay margin of the break *at* the plant input
+(the adaptive break of a continuous baseline, the actuator break of a digital one); at the other discrete
+breaks the delay margin is the frequency-domain ``PM / omega`` (exact for whole samples of delay), as
+``delay_margin_method`` says.
 """
 from __future__ import annotations
 
@@ -26,18 +41,42 @@ from .allmargin import verify_margins as _verify_margins
 from .linearize import LinearLoops, linearize
 from ..threads import single_blas_call
 
-__all__ = ["as_engine_loop", "channel_loop", "loop_delay_model", "loop_margins", "verify_margins",
-           "margins_config"]
+__all__ = ["LOOP_BREAKS", "as_engine_loop", "channel_loop", "loop_delay_model", "loop_margins", "verify_margins",
+           "margins_config", "check_break"]
+
+#: ``margins --break``: where the loop is opened, as the JSON's ``loop_break_where`` says it.
+LOOP_BREAKS = {
+    "adaptive": "the adaptive signal u_a (baseline loop closed)",
+    "actuator": "the actuator: the total plant input u (the whole command)",
+    "output": "the output y the controller samples",
+}
 
 
-def as_engine_loop(loops: LinearLoops) -> Loop:
-    """``L(z)`` of ``loops`` as an engine :class:`~l1sym.analysis.allmargin.Loop`."""
-    return Loop(*loops.loop_matrices(), loops.Ts)
+def check_break(at: str, loops: LinearLoops | None = None, *, config=None) -> str:
+    """``at`` if it is a key of :data:`LOOP_BREAKS` that applies; else a :class:`~l1sym.errors.ConfigError`."""
+    from ..config.values import check_choice
+    from ..errors import ConfigError
+
+    check_choice(at, "--break", LOOP_BREAKS)
+    if at == "actuator" and config is not None and config.plant.A_p is None:
+        raise ConfigError("--break actuator needs the baseline's command: give [plant] as A_p with baseline_poles "
+                          "(a config given as A_m has its baseline inside A_m, and the total plant input is unknown)")
+    return at
 
 
-def channel_loop(loops: LinearLoops, channel: int) -> Loop:
+def as_engine_loop(loops: LinearLoops, at: str = "adaptive") -> Loop:
+    """``L(z)`` of ``loops`` broken at ``at`` (a discrete break) as an engine :class:`~l1sym.analysis.allmargin.Loop`."""
+    return Loop(*loops.loop_matrices(at), loops.Ts)
+
+
+def channel_loop(loops: LinearLoops, channel: int, at: str = "adaptive") -> Loop:
     """The loop seen at input ``channel`` with every other channel closed (loop-at-a-time)."""
-    return as_engine_loop(loops).channel(channel)
+    return as_engine_loop(loops, at).channel(channel)
+
+
+def _exact_delay_here(loops: LinearLoops, at: str) -> bool:
+    """The plant's input is this break's signal: its exact delay model is this break's delay margin."""
+    return at == ("actuator" if loops.baseline == "digital" else "adaptive")
 
 
 def loop_delay_model(loops: LinearLoops):
@@ -55,28 +94,45 @@ def loop_delay_model(loops: LinearLoops):
     return closed
 
 
-def loop_margins(loops: LinearLoops, *, exact_delay: bool = True) -> dict[str, Any]:
-    """Margins of the loop broken at the plant input: per channel, plus the multi-loop disk margin.
+def loop_margins(loops: LinearLoops, *, exact_delay: bool = True, at: str = "adaptive") -> dict[str, Any]:
+    """Margins of the loop broken at ``at`` (a key of :data:`LOOP_BREAKS`): per channel, plus the multi-loop disk
+    margin.
 
     Parameters
     ----------
     loops : LinearLoops
     exact_delay : bool
-        ``delay_margin_s`` the exact largest input delay (:func:`loop_delay_model`; default) or the
-        frequency-domain ``PM / omega`` (``delay_margin_freq_s`` is reported either way).
+        ``delay_margin_s`` the exact largest input delay (:func:`loop_delay_model`; default) where the break is
+        at the plant's input, or the frequency-domain ``PM / omega`` (``delay_margin_freq_s`` is reported
+        either way).
+    at : str
+        The break.  ``actuator`` of a continuous baseline is a continuous point
+        (:func:`l1sym.analysis.hybrid.hybrid_margins`).
 
     Notes
     -----
     For m = 1 the channel's margins are also the top-level entries (SPEC §6).
     """
-    out = allmargin(as_engine_loop(loops), delay_model=loop_delay_model(loops) if exact_delay else None)
+    check_break(at)
+    if at not in loops.discrete_breaks():
+        from .hybrid import hybrid_margins
+        return hybrid_margins(loops)
+    exact = exact_delay and _exact_delay_here(loops, at)
+    out = allmargin(as_engine_loop(loops, at), delay_model=loop_delay_model(loops) if exact else None)
+    if exact_delay and not exact:
+        for c in out.get("channels") or [out]:
+            if c.get("delay_margin_method"):
+                c["delay_margin_method"] += (f"; at the {at} break a delay is not one of the plant's input, so no "
+                                             "exact delay model applies")
     out["closed_loop_spectral_radius"] = loops.spectral_radius()
     out["internally_stable"] = bool(out["closed_loop_spectral_radius"] < 1.0 - STABLE_TOL) and out["internally_stable"]
     return out
 
 
-def verify_margins(loops: LinearLoops, margins: dict[str, Any], *, rel: float = VERIFY_REL) -> list[dict[str, Any]]:
-    """Cross-check every margin by a second method (:func:`l1sym.analysis.allmargin.verify_margins`).
+def verify_margins(loops: LinearLoops, margins: dict[str, Any], *, rel: float = VERIFY_REL,
+                   at: str = "adaptive") -> list[dict[str, Any]]:
+    """Cross-check every margin by a second method (:func:`l1sym.analysis.allmargin.verify_margins`; at a
+    continuous break :func:`l1sym.analysis.hybrid.verify_hybrid`).
 
     Each entry has ``what``, the spectral radii just inside and outside the margin, and ``ok``.  The delay
     checks rebuild the loop with the extra input delay, exactly as the simulator applies it (whole samples and
@@ -85,8 +141,11 @@ def verify_margins(loops: LinearLoops, margins: dict[str, Any], *, rel: float = 
     """
     if not margins.get("internally_stable"):
         return []
-    dm = loop_delay_model(loops)
-    loop = as_engine_loop(loops)
+    if at not in loops.discrete_breaks():
+        from .hybrid import verify_hybrid
+        return verify_hybrid(loops, margins, rel=rel)
+    dm = loop_delay_model(loops) if _exact_delay_here(loops, at) else None
+    loop = as_engine_loop(loops, at)
     if loops.m == 1:
         return _verify_margins(loop, margins, delay_model=dm, channel=0, rel=rel)
     checks = []
@@ -100,15 +159,18 @@ def verify_margins(loops: LinearLoops, margins: dict[str, Any], *, rel: float = 
 
 @single_blas_call
 def margins_config(config, laws=("original", "dcgain"), *, verify: bool = False, at: float | None = None,
-                   nominal: bool = False, t: float = 0.0, x=None, exact_delay: bool = True) -> dict[str, Any]:
-    """Margins of each law's loop for a config, as JSON-ready data (SPEC §6, ``margins``).
+                   nominal: bool = False, t: float = 0.0, x=None, exact_delay: bool = True,
+                   loop_break: str = "adaptive") -> dict[str, Any]:
+    """Margins of each law's loop for a config, as JSON-ready data (SPEC §6, §7 ``margins``).
 
     The loop is the Jacobian linearisation of the true plant at the operating point (default: the
     closed loop's equilibrium for r = 0 at t = 0); ``nominal`` analyses the design model alone.  A
     scheduled config is analysed at every table node (``schedule.points``) or, with ``at``, at one p.
-    With ``verify`` each law also gets its second-method ``verification``.  ``exact_delay = False`` reports
-    the frequency-domain ``PM / omega`` as ``delay_margin_s`` (:func:`loop_margins`): the exact delay margin
-    rebuilds the loop for every trial delay, seconds for a long delay line at a small Ts.
+    ``loop_break`` is where the loop is opened (:data:`LOOP_BREAKS`); each law (and channel) gets the
+    verdict of the config's ``[requirements]``.  With ``verify`` each law also gets its second-method
+    ``verification``.  ``exact_delay = False`` reports the frequency-domain ``PM / omega`` as
+    ``delay_margin_s`` (:func:`loop_margins`): the exact delay margin rebuilds the loop for every trial delay,
+    seconds for a long delay line at a small Ts.
     """
     from ..config import require_config
 
@@ -116,6 +178,7 @@ def margins_config(config, laws=("original", "dcgain"), *, verify: bool = False,
     from ..design.build import design_from_config
     from .check import _inside
 
+    check_break(loop_break, config=config)
     design = design_from_config(config)
     if at is not None and not design.scheduled:
         from ..errors import ConfigError
@@ -123,52 +186,57 @@ def margins_config(config, laws=("original", "dcgain"), *, verify: bool = False,
     from ..plant.nonlinear import plant_record
 
     if design.scheduled and at is None:
-        points = [{"p": float(p), **_margins(config, design.frozen(p), laws, verify, nominal, t, x, p, exact_delay)}
-                  for p in design.nodes]
-        return {"name": config.name, "Ts": config.controller.Ts,
+        points = [{"p": float(p), **_margins(config, design.frozen(p), laws, verify, nominal, t, x, p, exact_delay,
+                                             loop_break)} for p in design.nodes]
+        return {"loop_break": loop_break, "loop_break_where": LOOP_BREAKS[loop_break], "name": config.name,
+                "Ts": config.controller.Ts, "baseline": config.controller.baseline,
                 "schedule": {"variable": design.variable, "range": list(design.p_range), "points": points},
                 **plant_record(config)}
     p = None
     if design.scheduled:
         p = _inside(at, design)
         design = design.frozen(p)
-    return {**_margins(config, design, laws, verify, nominal, t, x, p, exact_delay), **plant_record(config)}
+    return {**_margins(config, design, laws, verify, nominal, t, x, p, exact_delay, loop_break),
+            **plant_record(config)}
 
 
-def _margins(config, design, laws, verify, nominal, t, x, p, exact_delay=True) -> dict[str, Any]:
+def _margins(config, design, laws, verify, nominal, t, x, p, exact_delay=True, loop_break="adaptive") -> dict[str, Any]:
     import warnings
 
     from ..errors import RealisationError, UnstableRealisationWarning
     from ..plant.true_plant import true_plant_from_config
-    from ..step.builder import build_controller
+    from ..step.builder import controller_from_config
     from .integrity import loop_consistency, model_consistency, require_consistent
     from .linearize import operating_point
+    from .requirements import attach_requirements, requirement_row
 
     c = config.controller
+    req = requirement_row(config.requirements)
     plant = true_plant_from_config(config, design)
     if nominal:
         plant = plant.without_uncertainty()
     unc = plant.uncertainty
-    out: dict[str, Any] = {"name": config.name, "Ts": c.Ts, "laws": {}}
+    out: dict[str, Any] = {"loop_break": loop_break, "loop_break_where": LOOP_BREAKS[loop_break], "name": config.name,
+                           "Ts": c.Ts, "baseline": c.baseline, "laws": {}}
     consistency = model_consistency(design.nominal, default_B2=config.plant.B_2 is None)
     for law in laws:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UnstableRealisationWarning)
-                controller = build_controller(design, law, c.Ts, omega_matched=c.omega_matched,
-                                              omega_unmatched=c.omega_unmatched, L_p=c.L_p,
-                                              filter_order=c.filter_order)
+                controller = controller_from_config(config, law, design=design)
         except RealisationError as exc:
             out["laws"][law] = {"realisable": False, "internally_stable": None, "evidence": str(exc)}
+            attach_requirements(out["laws"][law], req, loop_break)
             continue
         point = operating_point(plant, controller, t=t, x=x, p=p, nominal=nominal)
         loops = linearize(controller, plant, point)
         consistency += loop_consistency(loops, controller)
-        entry = {"realisable": True, **loop_margins(loops, exact_delay=exact_delay)}
+        entry = {"realisable": True, **loop_margins(loops, exact_delay=exact_delay, at=loop_break)}
         if controller.law.unstable:
             entry["evidence"] = "; ".join([entry.get("evidence", "")] + list(controller.law.notes)).strip("; ")
         if verify:
-            entry["verification"] = verify_margins(loops, entry)
+            entry["verification"] = verify_margins(loops, entry, at=loop_break)
+        attach_requirements(entry, req, loop_break)
         entry["operating_point"] = point.as_dict()
         out["laws"][law] = entry
     out["plant"] = {"input_gain": unc.Lambda.tolist(), "input_delay": unc.tau}

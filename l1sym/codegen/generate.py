@@ -6,6 +6,8 @@
     typedef struct { l1_real q[L1_NQ]; } l1_state;
     int  l1_init(l1_state *s, const l1_real x0[L1_NX]);
     void l1_step(l1_state *s, const l1_real x[L1_NX], const l1_real r[L1_NU], l1_real u_a[L1_NU]);
+    int  l1_step_command(l1_state *s, const l1_real x[L1_NX], const l1_real r[L1_NU], l1_real u_a[L1_NU],
+                         l1_real u[L1_NU]);   /* also the total command u = -k_x x + K_r r + u_a */
 
 (``l1_real`` is ``double`` unless ``real='float'``), plus ``<prefix>_example.c`` (reads rows of ``x`` and
 ``r`` on stdin, prints ``u_a``) and a ``Makefile``; for a Cortex-M ``target`` also the startup file, the
@@ -114,7 +116,8 @@ def validate_prefix(prefix: Any) -> str:
 
 
 def measure_stack(source: Path, workdir: Path) -> int | None:
-    """Worst-case stack bytes of a call to ``<prefix>_step`` or ``<prefix>_step_sigma`` (host gcc).
+    """Worst-case stack bytes of a call to ``<prefix>_step``, ``<prefix>_step_sigma`` or ``<prefix>_step_command``
+    (host gcc).
 
     From ``gcc -O2 -fcallgraph-info=su``: each function's static frame and the calls left after inlining;
     the deepest path from either entry point is summed (:func:`l1sym.codegen.targets.callgraph_stack`).
@@ -129,7 +132,8 @@ def measure_stack(source: Path, workdir: Path) -> int | None:
     if run.returncode:
         raise CompileError(f"gcc failed on the generated {source.name}: {run.stderr.strip()[:400]}")
     prefix = source.stem
-    return callgraph_stack(obj.with_suffix(".ci").read_text(), (f"{prefix}_step", f"{prefix}_step_sigma"))
+    return callgraph_stack(obj.with_suffix(".ci").read_text(),
+                           (f"{prefix}_step", f"{prefix}_step_sigma", f"{prefix}_step_command"))
 
 
 def _strict_compiles(folder: Path, source: str) -> dict[str, str]:

@@ -494,7 +494,8 @@ def measure(gen_dir: str | Path, target: str | Target, inputs: np.ndarray | None
     text, data, bss = object_sizes(_need(t.size, "it measures the object"), obj)
     ci = obj.with_suffix(".ci").read_text()
     stack = callgraph_stack(ci, [f"{prefix}_step"])
-    functions = _reachable(ci, f"{prefix}_step")
+    # a static function's node is titled "<file>.c:<name>"; objdump and nm know it as <name>
+    functions = {f.rsplit(":", 1)[-1] for f in _reachable(ci, f"{prefix}_step")}
     dis = subprocess.run([_need(t.objdump, "it counts instructions"), "-d", str(obj)], capture_output=True, text=True,
                          check=True).stdout
     counts = static_instructions(dis, functions)

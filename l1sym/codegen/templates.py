@@ -72,10 +72,12 @@ def header(prefix: str, P: str, real: str, form: str, controller: Controller, in
         " * and held for one sample, added to the baseline command), and advances the predictor and the law's",
         " * filters to t_{k+1} by their exact zero-order-hold discretisation.  Units are those of the design",
         " * model below (x in the state's units, r and u_a in the input's units); nothing is rescaled here.",
+        *_baseline_lines(prefix, controller),
         " *",
         " * Design model (paper Eq. 1), as generated:",
         _matrix_text("A_m", model.A_m), _matrix_text("B_1", model.B_1), _matrix_text("C", model.C),
         _matrix_text("B_2", model.B_2), _matrix_text("K_r", model.K_r),
+        *([_matrix_text("k_x", model.k_x)] if model.k_x is not None else []),
         _matrix_text("L_p", controller.adaptation.L_p),
         f" *   omega_matched = {info['omega_matched']:g} rad/s, omega_unmatched = {info['omega_unmatched']:g} rad/s, "
         f"filter order {info['filter_order']}",
@@ -131,6 +133,13 @@ def header(prefix: str, P: str, real: str, form: str, controller: Controller, in
         "/* The same step, also returning sigma_hat_k = [sigma_1; sigma_2] (n values; may be a null pointer). */",
         f"int {prefix}_step_sigma({prefix}_state *s, const {prefix}_real x[{P}_NX], const {prefix}_real r[{P}_NU]{pp}, "
         f"{prefix}_real u_a[{P}_NU], {prefix}_real sigma_hat[{P}_NX]);",
+        "/* The same step, also writing the total command u_k = -k_x x_k + K_r r_k + u_a,k (m values; may be a",
+        " * null pointer).  With a digital baseline it is the actuator command, applied from t_k and held for one",
+        " * sample; with the continuous baseline it is the sample at t_k of the analogue command (monitoring).",
+        " * On a fault it is written as 0 like u_a: the step has no valid command for that sample, and the",
+        " * flight software's own fallback must act. */",
+        f"int {prefix}_step_command({prefix}_state *s, const {prefix}_real x[{P}_NX], const {prefix}_real r[{P}_NU]{pp}, "
+        f"{prefix}_real u_a[{P}_NU], {prefix}_real u[{P}_NU]);",
         "",
         f"#endif /* {P}_H */",
         "",
@@ -138,8 +147,23 @@ def header(prefix: str, P: str, real: str, form: str, controller: Controller, in
     return "\n".join(lines)
 
 
+def _baseline_lines(prefix: str, controller: Controller) -> list[str]:
+    """The header's paragraph on the baseline and the total command."""
+    if controller.baseline == "digital":
+        return [" *",
+                " * Baseline: DIGITAL.  The step also computes the whole command u_k = -k_x x_k + K_r r_k + u_a,k",
+                f" * ({prefix}_step_command): the actuator receives u_k, held over the sample, and the plant is the",
+                " * open-loop A_p = A_m + B_1 k_x; the predictor still runs on the design model A_m."]
+    return [" *",
+            " * Baseline: continuous (the paper's model): -k_x x acts in continuous time inside A_m, outside this",
+            f" * code; u_a is added to its command.  {prefix}_step_command also writes u_k = -k_x x_k + K_r r_k + u_a,k,",
+            " * the sample of that command at t_k" + (" (k_x unknown for a design given as A_m: taken as 0)."
+                                                     if controller.model.k_x is None else ".")]
+
+
 def api(prefix: str, P: str, call: str, real: str, sched: bool = False) -> str:
-    """The SPEC API around the computational part ``call`` (which fills ``q_next``, ``u_a``, ``sigma_hat``)."""
+    """The SPEC API around the computational part ``call`` (which fills ``q_next``, ``u_a``, ``sigma_hat`` and
+    ``u``; the last two may be null pointers)."""
     zero = "0.0" if real == "double" else "0.0f"
     pp = f", const {prefix}_real p[{P}_NP]" if sched else ""
     pa = ", p" if sched else ""
@@ -202,12 +226,17 @@ int {prefix}_init({prefix}_state *s, const {prefix}_real x0[{P}_NX])
   return status;
 }}
 
-static void fault(int status, {prefix}_real u_a[{P}_NU], {prefix}_real sigma_hat[{P}_NX])
+static void fault(int status, {prefix}_real u_a[{P}_NU], {prefix}_real sigma_hat[{P}_NX], {prefix}_real u[{P}_NU])
 {{
   int i;
   (void)status;
   for (i = 0; i < {P}_NU; ++i) {{
     u_a[i] = {zero};
+  }}
+  if (u != NULL) {{
+    for (i = 0; i < {P}_NU; ++i) {{
+      u[i] = {zero};
+    }}
   }}
   if (sigma_hat != NULL) {{
     for (i = 0; i < {P}_NX; ++i) {{
@@ -216,8 +245,9 @@ static void fault(int status, {prefix}_real u_a[{P}_NU], {prefix}_real sigma_hat
   }}
 }}
 
-int {prefix}_step_sigma({prefix}_state *s, const {prefix}_real x[{P}_NX], const {prefix}_real r[{P}_NU]{pp},
-                {prefix}_real u_a[{P}_NU], {prefix}_real sigma_hat[{P}_NX])
+/* One sample, every output: sigma_hat and u may be null pointers. */
+static int step_core({prefix}_state *s, const {prefix}_real x[{P}_NX], const {prefix}_real r[{P}_NU]{pp},
+                {prefix}_real u_a[{P}_NU], {prefix}_real sigma_hat[{P}_NX], {prefix}_real u[{P}_NU])
 {{
   {prefix}_real q_next[{P}_NQ];
   int i;
@@ -226,7 +256,8 @@ int {prefix}_step_sigma({prefix}_state *s, const {prefix}_real x[{P}_NX], const 
     status = {P}_ERR_INPUT;
   }} else {{
 {call}
-    if ((all_finite(q_next, {P}_NQ) == 0) || (all_finite(u_a, {P}_NU) == 0)) {{
+    if ((all_finite(q_next, {P}_NQ) == 0) || (all_finite(u_a, {P}_NU) == 0)
+        || ((u != NULL) && (all_finite(u, {P}_NU) == 0))) {{
       status = {P}_ERR_OUTPUT;
     }} else {{
       for (i = 0; i < {P}_NQ; ++i) {{
@@ -235,9 +266,21 @@ int {prefix}_step_sigma({prefix}_state *s, const {prefix}_real x[{P}_NX], const 
     }}
   }}
   if (status != {P}_OK) {{
-    fault(status, u_a, sigma_hat);
+    fault(status, u_a, sigma_hat, u);
   }}
   return status;
+}}
+
+int {prefix}_step_sigma({prefix}_state *s, const {prefix}_real x[{P}_NX], const {prefix}_real r[{P}_NU]{pp},
+                {prefix}_real u_a[{P}_NU], {prefix}_real sigma_hat[{P}_NX])
+{{
+  return step_core(s, x, r{pa}, u_a, sigma_hat, NULL);
+}}
+
+int {prefix}_step_command({prefix}_state *s, const {prefix}_real x[{P}_NX], const {prefix}_real r[{P}_NU]{pp},
+                {prefix}_real u_a[{P}_NU], {prefix}_real u[{P}_NU])
+{{
+  return step_core(s, x, r{pa}, u_a, NULL, u);
 }}
 
 void {prefix}_step({prefix}_state *s, const {prefix}_real x[{P}_NX], const {prefix}_real r[{P}_NU]{pp},
@@ -261,7 +304,7 @@ def graph_source(prefix: str, P: str, real: str, controller: Controller) -> str:
     sched = controller.scheduled
     syms = f.sx_in()
     # the step's own graph, renamed; outputs densified so that casadi_f0 writes every entry of q_next,
-    # u_a and sigma_hat (a structurally zero entry would otherwise be left unwritten)
+    # u_a, sigma_hat and u (a structurally zero entry would otherwise be left unwritten)
     fun = ca.Function(name, syms, [ca.densify(o) for o in f.call(syms)], f.name_in(), f.name_out())
     core, entry = casadi_core(fun, real)
     sz_arg, sz_res, sz_iw, sz_w = fun.sz_arg(), fun.sz_res(), fun.sz_iw(), fun.sz_w()
@@ -269,7 +312,7 @@ def graph_source(prefix: str, P: str, real: str, controller: Controller) -> str:
     w = f"  {prefix}_real w[{sz_w}];\n" if sz_w else f"  {prefix}_real *w = NULL;\n"
     call = (f"  const {prefix}_real *arg[{sz_arg}];\n  {prefix}_real *res[{sz_res}];\n{iw}{w}"
             "  arg[0] = s->q;\n  arg[1] = x;\n  arg[2] = r;\n" + ("  arg[3] = p;\n" if sched else "") +
-            "  res[0] = q_next;\n  res[1] = u_a;\n  res[2] = sigma_hat;\n"
+            "  res[0] = q_next;\n  res[1] = u_a;\n  res[2] = sigma_hat;\n  res[3] = u;\n"
             f"  (void){entry}(arg, res, iw, w, 0);")
     call = "    {\n" + "\n".join("    " + line for line in call.splitlines()) + "\n    }"
     # declarations before statements inside the API function (C90-friendly for cppcheck's MISRA checks)
@@ -288,17 +331,17 @@ def fused_source(prefix: str, P: str, real: str, controller: Controller) -> str:
     K = controller_matrices(controller)
     n, m, nq = controller.model.n, controller.model.m, controller.n_q
     Bk = np.hstack([K.B_x, K.B_r])
-    Ck = np.vstack([K.C_u, K.C_s])
-    Dk = np.vstack([np.hstack([K.D_ux, K.D_ur]), np.hstack([K.D_sx, K.D_sr])])
+    Ck = np.vstack([K.C_u, K.C_s, K.C_c])
+    Dk = np.vstack([np.hstack([K.D_ux, K.D_ur]), np.hstack([K.D_sx, K.D_sr]), np.hstack([K.D_cx, K.D_cr])])
     ni = n + m
     t = f"{prefix}_real"
     zero = "0.0" if real == "double" else "0.0f"
     call = f"""  static const {t} A[{nq * nq}] = {c_array(K.A, real)};
   static const {t} B[{nq * ni}] = {c_array(Bk, real)};
-  static const {t} C[{(m + n) * nq}] = {c_array(Ck, real)};
-  static const {t} D[{(m + n) * ni}] = {c_array(Dk, real)};
+  static const {t} C[{(2 * m + n) * nq}] = {c_array(Ck, real)};
+  static const {t} D[{(2 * m + n) * ni}] = {c_array(Dk, real)};
   {t} in[{ni}];
-  {t} out[{m + n}];
+  {t} out[{2 * m + n}];
   int j;
   for (i = 0; i < {n}; ++i) {{
     in[i] = x[i];
@@ -306,7 +349,7 @@ def fused_source(prefix: str, P: str, real: str, controller: Controller) -> str:
   for (i = 0; i < {m}; ++i) {{
     in[{n} + i] = r[i];  /* {n} + i < {ni} */
   }}
-  for (i = 0; i < {m + n}; ++i) {{
+  for (i = 0; i < {2 * m + n}; ++i) {{
     {t} acc = {zero};
     for (j = 0; j < {nq}; ++j) {{
       acc += C[(i * {nq}) + j] * s->q[j];
@@ -332,6 +375,11 @@ def fused_source(prefix: str, P: str, real: str, controller: Controller) -> str:
   if (sigma_hat != NULL) {{
     for (i = 0; i < {n}; ++i) {{
       sigma_hat[i] = out[{m} + i];
+    }}
+  }}
+  if (u != NULL) {{
+    for (i = 0; i < {m}; ++i) {{
+      u[i] = out[{m + n} + i];
     }}
   }}"""
     call = "    {\n" + "\n".join("    " + line for line in call.splitlines()) + "\n    }"

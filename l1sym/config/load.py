@@ -15,8 +15,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .tables import (BACKENDS, INTEGRATORS, CheckConfig, Config, ControllerConfig, PlantConfig, ReferenceConfig,
-                     ScheduleConfig, SimulationConfig, Signal, UncertaintyConfig, UnmodelledConfig, law_names)
+from .tables import (BACKENDS, BASELINES, INTEGRATORS, CheckConfig, Config, ControllerConfig, PlantConfig,
+                     ReferenceConfig, RequirementsConfig, ScheduleConfig, SimulationConfig, Signal, UncertaintyConfig,
+                     UnmodelledConfig, law_names)
 from .names import check_labels, check_units, plant_names
 from .values import RANGES, ConfigTypeError, as_count, as_matrix, as_number, as_positive, check_choice, check_keys
 
@@ -94,7 +95,7 @@ def config_from_dict(data: dict[str, Any], *, source: str = "config") -> Config:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{source} must be a TOML table")
-    tables = ["plant", "controller", "uncertainty", "reference", "simulation", "check", "schedule"]
+    tables = ["plant", "controller", "uncertainty", "reference", "simulation", "check", "schedule", "requirements"]
     check_keys(data, ["name"] + tables, source)
     for t in tables:
         if t in data and not isinstance(data[t], dict):
@@ -103,7 +104,7 @@ def config_from_dict(data: dict[str, Any], *, source: str = "config") -> Config:
     if "plant" not in data:
         raise ConfigError("missing table [plant] (needs A_m, B_1 and C)")
     plant = _plant_table(data["plant"])
-    controller = _controller_table(data.get("controller", {}))
+    controller = _controller_table(data.get("controller", {}), plant)
     uncertainty = _uncertainty_table(data.get("uncertainty", {}), plant)
     reference = _reference_table(data.get("reference", {}))
     simulation = _simulation_table(data.get("simulation", {}))
@@ -112,7 +113,8 @@ def config_from_dict(data: dict[str, Any], *, source: str = "config") -> Config:
                           f"(controller.Ts = {controller.Ts:g} s)")
     check = _check_table(data.get("check", {}))
     schedule = _schedule_table(data["schedule"], plant) if "schedule" in data else None
-    return Config(name, plant, controller, uncertainty, reference, simulation, check, schedule)
+    requirements = _requirements_table(data.get("requirements", {}))
+    return Config(name, plant, controller, uncertainty, reference, simulation, check, schedule, requirements)
 
 
 def _name(name: Any) -> str:
@@ -159,8 +161,12 @@ def _plant_table(p: dict) -> PlantConfig:
                        units=units)
 
 
-def _controller_table(c: dict) -> ControllerConfig:
+def _controller_table(c: dict, plant: PlantConfig) -> ControllerConfig:
     check_keys(c, _fields(ControllerConfig), "[controller]")
+    baseline = check_choice(c.get("baseline", "continuous"), "controller.baseline", BASELINES)
+    if baseline == "digital" and plant.A_p is None:
+        raise ConfigError("controller.baseline 'digital' needs [plant] as A_p with baseline_poles: the step computes "
+                          "-k_x x from them (an A_m config has its baseline inside A_m)")
     return ControllerConfig(
         law=check_choice(c.get("law", "dcgain"), "controller.law", law_names()),
         Ts=_number(c, "Ts", "controller", 1e-3),
@@ -168,6 +174,7 @@ def _controller_table(c: dict) -> ControllerConfig:
         omega_unmatched=_number(c, "omega_unmatched", "controller", 40.0),
         L_p=as_matrix(c["L_p"], "controller.L_p", limit="controller.L_p") if "L_p" in c else None,
         filter_order=_filter_order(c.get("filter_order", 1)),
+        baseline=baseline,
     )
 
 
@@ -346,6 +353,27 @@ def _check_table(k: dict[str, Any]) -> CheckConfig:
         raise ConfigError(f"check.leakage_limit must be in (0, 10] (a deviation of the leakage matrix from I); "
                           f"got {leak:g}")
     return CheckConfig(box, lipschitz, lo, hi, unmodelled, laws, axis_rtol=axis_rtol, leakage_limit=leak)
+
+
+def _requirements_table(q: Any) -> RequirementsConfig:
+    """``[requirements]``: the standard's cell (refused when l1sym cannot source it) or custom values."""
+    from ..analysis.requirements import FLIGHT_CONDITIONS, STANDARDS, requirement_row
+
+    check_keys(q, _fields(RequirementsConfig), "[requirements]")
+
+    def optional(key, *, allow_zero=True):
+        return as_positive(q[key], f"requirements.{key}", allow_zero=allow_zero) if key in q else None
+
+    out = RequirementsConfig(
+        standard=check_choice(q.get("standard", "MIL-F-9490D"), "requirements.standard", STANDARDS),
+        flight_condition=check_choice(q.get("flight_condition", "operational"), "requirements.flight_condition",
+                                      FLIGHT_CONDITIONS),
+        mode_frequency_hz=optional("mode_frequency_hz", allow_zero=False),
+        first_aeroelastic_hz=optional("first_aeroelastic_hz", allow_zero=False),
+        gain_margin_db_min=optional("gain_margin_db_min"), phase_margin_deg_min=optional("phase_margin_deg_min"),
+        delay_margin_s_min=optional("delay_margin_s_min"), disk_alpha_min=optional("disk_alpha_min"))
+    requirement_row(out)   # a cell that cannot be served, or custom values missing or misplaced, is refused here
+    return out
 
 
 def loads_config(text: str, *, source: str = "config") -> Config:

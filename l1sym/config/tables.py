@@ -15,14 +15,17 @@ from .values import check_choice
 
 __all__ = [
     "PlantConfig", "ControllerConfig", "UncertaintyConfig", "ReferenceConfig", "SimulationConfig", "CheckConfig",
-    "UnmodelledConfig", "ScheduleConfig", "Config", "REFERENCE_SIGNALS", "INTEGRATORS", "BACKENDS", "law_names",
-    "require_config", "NonlinearPlantConfig",
+    "UnmodelledConfig", "ScheduleConfig", "RequirementsConfig", "Config", "REFERENCE_SIGNALS", "INTEGRATORS",
+    "BACKENDS", "BASELINES", "law_names", "require_config", "NonlinearPlantConfig",
 ]
 
 REFERENCE_SIGNALS = ("step", "ramp")
 #: How the plant crosses a sample (``auto``: exact ZOH when the plant is affine, else RK4).
 INTEGRATORS = ("auto", "exact-zoh", "rk4", "cvodes")
 BACKENDS = ("auto", "vm", "jit")
+#: Where the baseline ``-k_x x`` acts: inside ``A_m`` in continuous time (the paper's model), or in the
+#: flight computer's step at Ts with the whole command held (:mod:`l1sym.step.builder`).
+BASELINES = ("continuous", "digital")
 
 
 def law_names() -> tuple[str, ...]:
@@ -109,6 +112,10 @@ class ControllerConfig:
     """Predictor error gain (n x n); ``A_m + L_p`` must be Hurwitz. Default zeros."""
     filter_order: int | tuple[int, ...] = 1
     """Order k of each low-pass filter C_i(s) = (omega_i / (s + omega_i))^k: one number, or one per input."""
+    baseline: str = "continuous"
+    """``continuous``: the baseline -k_x x acts in continuous time inside A_m (paper Eq. 1);
+    ``digital``: the step computes the whole command u_k = -k_x x_k + K_r r_k + u_a,k, held over the
+    sample, and the plant integrated is the open-loop A_p (needs [plant] as A_p with baseline_poles)."""
 
 
 @dataclass(frozen=True)
@@ -213,6 +220,30 @@ class CheckConfig:
 
 
 @dataclass(frozen=True)
+class RequirementsConfig:
+    """Stability-margin requirements the margins are judged against (:mod:`l1sym.analysis.requirements`)."""
+
+    standard: str = "MIL-F-9490D"
+    """``MIL-F-9490D`` (its Table III cell picked by ``mode_frequency_hz`` and ``flight_condition``; only the
+    cells l1sym could source are offered) or ``custom`` (``gain_margin_db_min`` and ``phase_margin_deg_min``
+    given here)."""
+    flight_condition: str = "operational"
+    """MIL-F-9490D airspeed column: ``operational`` (V_0min to V_0max), ``below_V0min``, ``V_L``, ``1.15V_L``."""
+    mode_frequency_hz: float | None = None
+    """Frequency of the mode the loop controls, Hz (default: in the band 0.06 Hz to the first aeroelastic mode)."""
+    first_aeroelastic_hz: float | None = None
+    """Frequency of the first aeroelastic mode, Hz (the upper edge of the middle row of Table III)."""
+    gain_margin_db_min: float | None = None
+    """``custom``: the gain margin required both ways, dB (the lower one where a lower margin exists)."""
+    phase_margin_deg_min: float | None = None
+    """``custom``: the phase margin required, deg."""
+    delay_margin_s_min: float | None = None
+    """Optional: the delay margin required, s (not part of MIL-F-9490D)."""
+    disk_alpha_min: float | None = None
+    """Optional: the disk margin alpha required (not part of MIL-F-9490D)."""
+
+
+@dataclass(frozen=True)
 class Config:
     """A whole case: one TOML file."""
 
@@ -224,6 +255,7 @@ class Config:
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     check: CheckConfig = field(default_factory=CheckConfig)
     schedule: ScheduleConfig | None = None
+    requirements: RequirementsConfig = field(default_factory=RequirementsConfig)
 
     def with_law(self, law: str) -> "Config":
         """A copy with another adaptive law."""

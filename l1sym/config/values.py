@@ -69,6 +69,13 @@ RANGES: dict[str, Range] = {
     "check.state_box": Range(0.0, 1e6, "", "half-widths of the box, > 0", open_lo=True),
     "check.lipschitz": Range(0.0, 1e9, "", "Lipschitz bounds, >= 0"),
     "schedule.nodes": Range(0.0, 1e9, "", "magnitude of a scheduling value"),
+    "requirements.gain_margin_db_min": Range(0.0, 60.0, "dB", "a required gain margin; 60 dB is a factor of 1000"),
+    "requirements.phase_margin_deg_min": Range(0.0, 180.0, "deg", "a required phase margin"),
+    "requirements.delay_margin_s_min": Range(0.0, 1e3, "s", "a required delay margin"),
+    "requirements.disk_alpha_min": Range(0.0, 2.0, "", "a disk margin alpha is at most 2 (the whole right "
+                                         "half-plane)"),
+    "requirements.mode_frequency_hz": Range(0.0, 1e6, "Hz", "the frequency of a flight-control mode", open_lo=True),
+    "requirements.first_aeroelastic_hz": Range(0.0, 1e6, "Hz", "the frequency of a structural mode", open_lo=True),
 }
 
 

@@ -170,13 +170,15 @@ def plot_pole_zero(report: dict[str, Any], path: str | Path, *, laws: Sequence[s
     return save_figure(fig, path, title=title, outputs=outputs)
 
 
-def plot_loops(loops: dict[str, Any], margins: dict[str, Any], path: str | Path, *, title: str = "", outputs=None) -> Path:
+def plot_loops(loops: dict[str, Any], margins: dict[str, Any], path: str | Path, *, title: str = "", outputs=None,
+               at: str = "adaptive") -> Path:
     """Bode (gain and phase of L, crossovers marked) and Nyquist of several laws' loops overlaid.
 
     Parameters
     ----------
     loops : {law: LinearLoops}
     margins : the ``laws`` part of :func:`l1sym.margins.margins_config`
+    at : the (discrete) break of the loops, a key of :data:`l1sym.analysis.margins.LOOP_BREAKS`
     """
     from ..analysis.allmargin import freqresp, frequency_grid
     from ..analysis.margins import channel_loop
@@ -189,7 +191,7 @@ def plot_loops(loops: dict[str, Any], margins: dict[str, Any], path: str | Path,
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (law, lp) in enumerate(loops.items()):
         col = colors[k % len(colors)]
-        loop = channel_loop(lp, 0)
+        loop = channel_loop(lp, 0, at)
         w = frequency_grid(loop)
         w = w[w > 0]
         L = freqresp(loop, w, fast=True)[:, 0, 0]

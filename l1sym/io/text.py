@@ -161,8 +161,41 @@ def format_check(report: dict[str, Any]) -> str:
 
 # -- margins ----------------------------------------------------------------------------------------
 
-_MARGIN_HEADER = ("law        stable  GM (linear, dB)    GM low   PM (deg) at rad/s   DM s (samples)      "
+_MARGIN_HEADER = ("law        stable  req  GM (linear, dB)    GM low   PM (deg) at rad/s   DM s (samples)      "
                   "disk alpha  gain range        phase")
+
+
+def _req_mark(c: dict[str, Any]) -> str:
+    """✓ / ✗ / ? of a requirement verdict, or blank without one."""
+    r = c.get("requirements")
+    return mark(r["pass"]) if r else " "
+
+
+def _requirement_lines(report: dict[str, Any]) -> list[str]:
+    """The requirement row judged, and each failing or unjudged margin."""
+    entries = _first_requirements(report)
+    if not entries:
+        return []
+    r = entries[0]
+    extra = "".join(f", {k} >= {r[k]:g}" for k in ("delay_margin_s_min", "disk_alpha_min") if r.get(k) is not None)
+    pm = f"phase >= {r['phase_margin_deg_min']:g} deg" if r["phase_margin_deg_min"] is not None else "no phase"
+    lines = ["", f"req: {r['standard']} {r['cell']}: gain >= {r['gain_margin_db_min']:g} dB both ways (the lower "
+                 f"where one exists), {pm}{extra}; stated at the actuator, judged at this break"]
+    for law, e in report["laws"].items():
+        rr = e.get("requirements") or {}
+        if rr.get("failing"):
+            lines.append(f"  {law}: ✗ fails {', '.join(rr['failing'])}")
+        if rr.get("not_evaluated"):
+            lines.append(f"  {law}: ? not evaluated: {', '.join(rr['not_evaluated'])}")
+    return lines
+
+
+def _first_requirements(report: dict[str, Any]) -> list[dict[str, Any]]:
+    return [e["requirements"] for e in report.get("laws", {}).values() if e.get("requirements")]
+
+
+def _undefined(c: dict[str, Any], key: str) -> bool:
+    return bool(c.get(f"{key}_reason"))
 
 
 def _margin_rows(e: dict[str, Any], law: str, inputs: list[str] | None = None) -> list[str]:
@@ -172,20 +205,31 @@ def _margin_rows(e: dict[str, Any], law: str, inputs: list[str] | None = None) -
     chans = e.get("channels") or [e]
     for i, c in enumerate(chans):
         name = law if len(chans) == 1 else f"{law}[{inputs[i] if inputs else i}]"
+        req = _req_mark(c)
         if not c["internally_stable"]:
-            lines.append(f"  {name:<9} ✗       (spectral radius {c['closed_loop_spectral_radius']:.6g}): no margins")
+            lines.append(f"  {name:<9} ✗       {req:<4} (spectral radius {c['closed_loop_spectral_radius']:.6g}): "
+                         "no margins")
             continue
         gm = c["gain_margin"]
         gm_txt = f"{gm:.4g} ({c['gain_margin_db']:.3g} dB)" if gm else "inf"
-        pm_txt = (f"{c['phase_margin_deg']:.4g} at {c['crossover_rad_s']:.4g}" if c["phase_margin_deg"] is not None
-                  else "inf")
+        if _undefined(c, "phase_margin"):
+            pm_txt = "n/d"
+        else:
+            pm_txt = (f"{c['phase_margin_deg']:.4g} at {c['crossover_rad_s']:.4g}" if c["phase_margin_deg"] is not None
+                      else "inf")
         dm = c["delay_margin_s"]
         dm_txt = f"{dm:.4g} ({c['delay_margin_samples']:.4g})" if dm is not None else "inf"
-        d = c["disk_margin"] or {}
-        gr = d.get("gain_range") or [None, None]
-        lines.append(f"  {name:<9} ✓       {gm_txt:<18} {number(c['gain_margin_lower']):<8} {pm_txt:<19} "
-                     f"{dm_txt:<19} {number(d.get('alpha')):<11} [{number(gr[0], '.3g')}, {number(gr[1], '.3g')}]"
-                     f"{'':<4} {number(d.get('phase_deg'), '.3g')}")
+        if _undefined(c, "disk_margin"):
+            disk_txt = f"{'n/d':<11} n/d"
+        else:
+            d = c["disk_margin"] or {}
+            gr = d.get("gain_range") or [None, None]
+            disk_txt = (f"{number(d.get('alpha')):<11} [{number(gr[0], '.3g')}, {number(gr[1], '.3g')}]"
+                        f"{'':<4} {number(d.get('phase_deg'), '.3g')}")
+        lines.append(f"  {name:<9} ✓       {req:<4} {gm_txt:<18} {number(c['gain_margin_lower']):<8} {pm_txt:<19} "
+                     f"{dm_txt:<19} {disk_txt}")
+    if e.get("channels") and len(e["channels"]) > 1 and e.get("requirements"):
+        lines.append(f"  {law:<9} all channels: requirements {mark(e['requirements']['pass'])}")
     if e.get("channels") and e.get("disk_margin"):
         d = e["disk_margin"]
         lines.append(f"  {law:<9} multi-loop disk margin alpha {number(d['alpha'])}, gain range "
@@ -201,22 +245,35 @@ def _margin_rows(e: dict[str, Any], law: str, inputs: list[str] | None = None) -
     return lines
 
 
+def _where(report: dict[str, Any]) -> str:
+    where = report.get("loop_break_where", "the adaptive signal u_a (baseline loop closed)")
+    return f"margins at {where}, {report.get('baseline', 'continuous')} baseline"
+
+
 def format_margins(report: dict[str, Any]) -> str:
-    """The table ``l1sym margins`` prints (one block per table node when scheduled)."""
+    """The table ``l1sym margins`` prints (one block per table node when scheduled); ``req`` is the verdict of
+    the config's requirements (✓ pass, ✗ fail, ? a required margin not defined at this break)."""
     if "schedule" in report:
         sch = report["schedule"]
-        lines = [f"{report['name']}: margins at the plant input of the design frozen at each table node "
+        lines = [f"{report['name']}: {_where(report)}, of the design frozen at each table node "
                  f"(Ts = {report['Ts']:g} {_time_unit(report)})"]
         for pt in sch["points"]:
             lines += ["", f"{sch['variable']} = {pt['p']:.6g}", _MARGIN_HEADER]
             for law, e in pt["laws"].items():
                 lines += _margin_rows(e, law, (report.get("names") or {}).get("inputs"))
+        if sch["points"]:
+            lines += _requirement_lines({"laws": {}, **sch["points"][0]})[:2]
         return "\n".join(lines)
-    lines = [f"{report['name']}: margins at the plant input (Ts = {report['Ts']:g} {_time_unit(report)})", _analysis_line(report), "",
+    lines = [f"{report['name']}: {_where(report)} (Ts = {report['Ts']:g} {_time_unit(report)})",
+             _analysis_line(report), "",
              _MARGIN_HEADER]
     inputs = (report.get("names") or {}).get("inputs")
     for law, e in report["laws"].items():
         lines += _margin_rows(e, law, inputs)
+    lines += _requirement_lines(report)
+    if any(_undefined(c, "phase_margin") for e in report["laws"].values() for c in (e.get("channels") or [e])):
+        lines.append("n/d: not defined at a continuous point of a sampled-data loop (no frequency response there; "
+                     "see the JSON's phase_margin_reason)")
     return "\n".join(lines)
 
 

@@ -8,6 +8,8 @@ The design model is the graph's Jacobian at the trim (:func:`design_matrices`): 
     u  = lambda(t) (u* - k_x (x - x*) + K_r r + Lambda(t) v)          the actuator input (absolute)
     x' = F(t, x, u; p) + B_1 f1(t, x) + B_2 f2(t, x) + B d
 
+(with a digital baseline ``v`` is the step's whole command and ``u = lambda (u* + Lambda v)``)
+
 so that a linear ``F = A_p x + B_1 u`` with a zero trim is exactly the matrix form's plant
 (:mod:`l1sym.plant.true_plant`).  The controller reads ``x - x*``; ``r`` is the command of the output's
 deviation from ``y* = h(0, x*)``.  A sweep may draw the parameters by name (they become entries of ``theta``).
@@ -159,7 +161,8 @@ def _theta_blocks(model: NonlinearModel, vary, unc, design, n: int, m: int):
     return sizes, (np.concatenate(nominal) if nominal else np.zeros(0))
 
 
-def nonlinear_true_plant(model: NonlinearModel, design, uncertainty, *, vary: tuple[str, ...] = ()):
+def nonlinear_true_plant(model: NonlinearModel, design, uncertainty, *, vary: tuple[str, ...] = (),
+                         baseline: str = "continuous"):
     """The :class:`~l1sym.plant.true_plant.TruePlant` of a nonlinear model (see the module docstring).
 
     Parameters
@@ -171,6 +174,8 @@ def nonlinear_true_plant(model: NonlinearModel, design, uncertainty, *, vary: tu
         Added on top of ``F`` as for a matrix plant.
     vary : names
         ``f1``, ``f2``, ``input_gain`` and parameter names drawn per run (entries of ``theta``).
+    baseline : {'continuous', 'digital'}
+        ``digital``: ``v`` is the step's whole command (a deviation from the trim), ``u = lambda (u* + Lambda v)``.
     """
     from .true_plant import TruePlant
 
@@ -196,13 +201,16 @@ def nonlinear_true_plant(model: NonlinearModel, design, uncertainty, *, vary: tu
         Lam = unc.Lambda_t(t) if unc.Lambda_t is not None else ca.DM(unc.Lambda)
     lam = unc.actuator_t(t) if unc.actuator_t is not None else 1.0
     x_trim, u_trim = ca.DM(model.x_trim), ca.DM(model.u_trim)
-    u = lam * (u_trim - ca.mtimes(k_x, x - x_trim) + ca.mtimes(K_r, r) + ca.mtimes(Lam, v))
+    if baseline == "digital":   # the step computed -k_x (x - x*) + K_r r + u_a: the actuator sees that alone
+        u = lam * (u_trim + ca.mtimes(Lam, v))
+    else:
+        u = lam * (u_trim - ca.mtimes(k_x, x - x_trim) + ca.mtimes(K_r, r) + ca.mtimes(Lam, v))
     xdot = model.F(t, x, u, params) + ca.mtimes(B_1, f1) + ca.mtimes(B_2, f2) + ca.mtimes(ca.horzcat(B_1, B_2), d)
     rhs = ca.Function("true_plant", [t, x, v, r, d, theta], [xdot], ["t", "x", "v", "r", "d", "theta"], ["xdot"])
     command = ca.Function("command", [t, x, v, r, theta], [u], ["t", "x", "v", "r", "theta"], ["u"])
     output = ca.Function("output", [t, x], [model.h(t, x, model.p0)], ["t", "x"], ["y"])
     return TruePlant(n, m, rhs, command, output, float(unc.tau), design.nominal.B, design, unc, False, None,
-                     tuple(vary), theta0, model.x_trim, model.y_trim, model)
+                     tuple(vary), theta0, model.x_trim, model.y_trim, model, baseline=baseline)
 
 
 def plant_record(config) -> dict[str, Any]:

@@ -17,6 +17,14 @@ given as ``A_m``)::
 written so that ``lambda = 1`` gives exactly ``A_m x + B_1 (K_r r + Lambda v + f1) + B_2 f2``.  A
 scheduled plant takes every matrix at ``p(t)``, its baseline scheduled continuously.
 
+With a digital baseline (``baseline = "digital"``) the flight computer computes the whole command, so ``v``
+is that command ``u_k = -k_x x_k + K_r r_k + u_a,k`` held over the sample, and the plant is open loop::
+
+    u  = lambda(t) Lambda(t) v                                    the actuator input
+    x' = A_p x + B_1 (u + f1(t, x)) + B_2 f2(t, x) + B d
+
+(the actuator sees one command, so the input gain and the actuator gain both scale all of it).
+
 :class:`TruePlant` is handed to the simulator, the sweep, the linearisation and the desired response
 (never reached through the controller); its discretisations live in :mod:`l1sym.plant.sampling`.
 """
@@ -57,6 +65,8 @@ class TruePlant:
     B_d : (n, n) array
         The directions of ``d`` (``[B_1 B_2]`` at the nominal point).
     scheduled : bool
+    baseline : str
+        ``continuous`` (the baseline inside the plant, ``v = u_a``) or ``digital`` (``v`` the whole command).
     x_trim : (n,) array
         The operating point the controller's ``x`` is measured from (zero for a linear model).
     y_trim : (m,) array
@@ -81,6 +91,7 @@ class TruePlant:
     x_trim: np.ndarray | None = None
     y_trim: np.ndarray | None = None
     nonlinear: "NonlinearModel | None" = None
+    baseline: str = "continuous"
 
     @property
     def n_theta(self) -> int:
@@ -133,7 +144,7 @@ class TruePlant:
         """The plant with its schedule frozen at ``p`` (an LTI plant returns itself)."""
         if not self.scheduled:
             return self
-        return true_plant(self.design.frozen(p), self.uncertainty, vary=self.theta_names)
+        return true_plant(self.design.frozen(p), self.uncertainty, vary=self.theta_names, baseline=self.baseline)
 
     def without_uncertainty(self) -> "TruePlant":
         """The design model itself: ``f = 0``, ``Lambda = I``, no delay, no actuator loss (``--nominal``); a
@@ -141,12 +152,19 @@ class TruePlant:
         if self.nonlinear is not None:
             from .nonlinear import nonlinear_true_plant
             return nonlinear_true_plant(self.nonlinear, self.design, no_uncertainty(self.n, self.m),
-                                        vary=self.theta_names)
+                                        vary=self.theta_names, baseline=self.baseline)
+        return true_plant(self.design, no_uncertainty(self.n, self.m), p_of_t=self.p_of_t, vary=self.theta_names,
+                          baseline=self.baseline)
+
+    def design_response_plant(self) -> "TruePlant":
+        """The plant of the desired response (paper Eq. 2): the design model with its continuous baseline,
+        ``x' = A_m x + B_1 K_r r`` for ``v = 0``, whatever the baseline of the loop flown (a nonlinear plant's
+        desired response is its linear design model's: :func:`l1sym.simulate.sweep.desired_response`)."""
         return true_plant(self.design, no_uncertainty(self.n, self.m), p_of_t=self.p_of_t, vary=self.theta_names)
 
 
 def true_plant(design: Design, uncertainty: Uncertainty, *, p_of_t: ca.Function | None = None,
-               vary: tuple[str, ...] = ()) -> TruePlant:
+               vary: tuple[str, ...] = (), baseline: str = "continuous") -> TruePlant:
     """Build the one expression of the true plant (see the module docstring).
 
     Parameters
@@ -160,7 +178,16 @@ def true_plant(design: Design, uncertainty: Uncertainty, *, p_of_t: ca.Function 
         Quantities made parameters ``theta`` (a sweep's draws) instead of the uncertainty's values:
         ``f1``, ``f2`` (constants), ``input_gain`` (an m x m matrix), ``A_m`` (element-wise factors on
         ``A_m``).
+    baseline : {'continuous', 'digital'}
+        What ``v`` is (see the module docstring); ``digital`` needs a design with ``k_x``.
     """
+    from ..config.values import check_choice
+    from ..errors import ConfigError
+
+    check_choice(baseline, "controller.baseline", ("continuous", "digital"))
+    if baseline == "digital" and not design.scheduled and design.nominal.k_x is None:
+        raise ConfigError("controller.baseline 'digital' needs [plant] as A_p with baseline_poles (the plant flown "
+                          "is the open-loop A_p)")
     n, m = design.n, design.m
     unc = uncertainty
     t, x = ca.SX.sym("t"), ca.SX.sym("x", n)
@@ -189,11 +216,17 @@ def true_plant(design: Design, uncertainty: Uncertainty, *, p_of_t: ca.Function 
     else:
         Lam = unc.Lambda_t(t) if unc.Lambda_t is not None else ca.DM(unc.Lambda)
     lam = unc.actuator_t(t) if unc.actuator_t is not None else 1.0
-    # lambda scales the baseline's -k_x x + K_r r and u_a alike; (1 - lam) k_x x vanishes exactly for lam = 1
-    inner = ca.mtimes(K_r, r) + ca.mtimes(Lam, v)
-    xdot = (ca.mtimes(A_m, x) + ca.mtimes(B_1, (1.0 - lam) * ca.mtimes(k_x, x) + lam * inner + f1)
-            + ca.mtimes(B_2, f2) + ca.mtimes(ca.horzcat(B_1, B_2), d))
-    u = lam * (-ca.mtimes(k_x, x) + inner)
+    disturbance = ca.mtimes(B_2, f2) + ca.mtimes(ca.horzcat(B_1, B_2), d)
+    if baseline == "digital":
+        # the open-loop plant: A_p itself, or the (perturbed) A_m with the baseline's k_x taken back out
+        A_p = A_m + ca.mtimes(B_1, k_x) if "A_m" in blocks else mat(M.A_p)
+        u = lam * ca.mtimes(Lam, v)
+        xdot = ca.mtimes(A_p, x) + ca.mtimes(B_1, u + f1) + disturbance
+    else:
+        # lambda scales the baseline's -k_x x + K_r r and u_a alike; (1 - lam) k_x x vanishes exactly for lam = 1
+        inner = ca.mtimes(K_r, r) + ca.mtimes(Lam, v)
+        xdot = ca.mtimes(A_m, x) + ca.mtimes(B_1, (1.0 - lam) * ca.mtimes(k_x, x) + lam * inner + f1) + disturbance
+        u = lam * (-ca.mtimes(k_x, x) + inner)
     C = mat(M.C)
     names = ["t", "x", "v", "r", "d", "theta"]
     rhs = ca.Function("true_plant", [t, x, v, r, d, theta], [xdot], names, ["xdot"])
@@ -201,7 +234,7 @@ def true_plant(design: Design, uncertainty: Uncertainty, *, p_of_t: ca.Function 
     output = ca.Function("output", [t, x], [ca.mtimes(C, x)], ["t", "x"], ["y"])
     theta0 = _nominal_theta(vary, unc, design, n, m)
     return TruePlant(n, m, rhs, command, output, float(unc.tau), design.nominal.B, design, unc, scheduled, p_of_t,
-                     tuple(vary), theta0)
+                     tuple(vary), theta0, baseline=baseline)
 
 
 def _nominal_theta(vary, unc: Uncertainty, design: Design, n: int, m: int) -> np.ndarray:
@@ -226,6 +259,7 @@ def true_plant_from_config(config, design: Design | None = None, *, vary: tuple[
     unc = uncertainty_from_config(config.uncertainty, design.nominal)
     if config.plant.nonlinear is not None:
         from .nonlinear import build_model, nonlinear_true_plant
-        return nonlinear_true_plant(build_model(config.plant.nonlinear), design, unc, vary=vary)
+        return nonlinear_true_plant(build_model(config.plant.nonlinear), design, unc, vary=vary,
+                                    baseline=config.controller.baseline)
     p_of_t = schedule_signal(config.schedule) if design.scheduled else None
-    return true_plant(design, unc, p_of_t=p_of_t, vary=vary)
+    return true_plant(design, unc, p_of_t=p_of_t, vary=vary, baseline=config.controller.baseline)

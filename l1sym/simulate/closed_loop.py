@@ -247,12 +247,10 @@ def simulate_config(config, law: str | None = None, *, decimate: int = 1, **over
     from ..design.build import design_from_config
     from ..plant.signals import check_signals, reference_function
     from ..plant.true_plant import true_plant_from_config
-    from ..step.builder import build_controller
+    from ..step.builder import controller_from_config
 
     design = design_from_config(config)
-    c = config.controller
-    controller = build_controller(design, law or c.law, c.Ts, omega_matched=c.omega_matched,
-                                  omega_unmatched=c.omega_unmatched, L_p=c.L_p, filter_order=c.filter_order)
+    controller = controller_from_config(config, law, design=design)
     plant = true_plant_from_config(config, design)
     s = config.simulation
     k = check_run_size(config, decimate)

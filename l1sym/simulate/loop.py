@@ -1,7 +1,9 @@
 """One sample of the closed loop -- true plant, delay line, controller step -- as one CasADi Function.
 
 ``loop(z, t, r[, c]) -> (z_next, row)`` with ``z = [x; q; v_{k-1}; ...; v_{k-L}]`` (a sweep appends each
-run's own plant data, see :func:`loop_function`) and ``row = [x_k; u_a,k; sigma_hat_k; u_k; y_k]``.
+run's own plant data, see :func:`loop_function`) and ``row = [x_k; u_a,k; sigma_hat_k; u_k; y_k]``.  ``v`` is
+what the plant receives: ``u_a`` with the paper's continuous baseline, the whole command with a digital one
+(:attr:`l1sym.step.builder.Controller.plant_input`); ``u_k`` in the row is the plant's actuator input.
 
 How the plant crosses the sample is chosen from its expression (:func:`choose_integrator`):
 ``exact-zoh`` when it is affine in ``(x, v, r)`` with constant coefficients (the common case: an LTI
@@ -113,6 +115,9 @@ def loop_function(plant: TruePlant, controller: Controller, *, integrator: str =
     plan : LoopPlan
     """
     n, m, nq, Ts = plant.n, plant.m, controller.n_q, controller.Ts
+    if plant.baseline != controller.baseline:
+        raise ConfigError(f"the controller's baseline is {controller.baseline!r} and the plant's {plant.baseline!r}: "
+                          "a loop needs both the same (build them from one config)")
     mode, reason = choose_integrator(plant, integrator)
     if per_run and mode == "exact-zoh" and plant.forcing_varies:  # a run's data hold a constant forcing only
         mode, reason = "rk4", "the forcing varies in t, and each run's exact data hold a constant one: fixed-step RK4"
@@ -158,9 +163,10 @@ def loop_function(plant: TruePlant, controller: Controller, *, integrator: str =
     x, q = z[:n], z[n:n + nq]
     past = [z[n + nq + i * m:n + nq + (i + 1) * m] for i in range(L)]  # v_{k-1}, ..., v_{k-L}
     args = [q, x - plant.trim, r] + ([plant.p_of_t(t)] if controller.scheduled else [])
-    q_next, u_a, sigma_hat = controller.step(*args)
+    q_next, u_a, sigma_hat, u_cmd = controller.step(*args)
     u_a = ca.densify(u_a)
-    history = [u_a] + past  # history[j] = v_{k-j}
+    v_k = u_a if controller.plant_input == "u_a" else ca.densify(u_cmd)   # what the plant receives
+    history = [v_k] + past  # history[j] = v_{k-j}
     inputs = [z, t, r]
     if mode == "exact-zoh":
         k = 0

@@ -144,15 +144,13 @@ def _parameter_draws(spec: SweepSpec, config: Config) -> dict[str, Distribution]
 def _plant_and_controller(config: Config, law: str, vary: tuple = ()):
     from ..design.build import design_from_config
     from ..plant.true_plant import true_plant_from_config
-    from ..step.builder import build_controller
+    from ..step.builder import controller_from_config
 
     design = design_from_config(config)
-    c = config.controller
     plant = true_plant_from_config(config, design, vary=vary)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        controller = build_controller(design, law, c.Ts, omega_matched=c.omega_matched,
-                                      omega_unmatched=c.omega_unmatched, L_p=c.L_p, filter_order=c.filter_order)
+        controller = controller_from_config(config, law, design=design)
     return plant, controller
 
 
@@ -167,7 +165,7 @@ def desired_response(plant, r: np.ndarray, Ts: float, x0: np.ndarray) -> np.ndar
         from ..plant.true_plant import true_plant
         linear = true_plant(plant.design, no_uncertainty(plant.n, plant.m))
         return desired_response(linear, r, Ts, np.asarray(x0, dtype=float) - plant.trim) + plant.trim_output
-    nominal = plant.without_uncertainty()
+    nominal = plant.design_response_plant()   # the design model with its continuous baseline, either way
     n, m = nominal.n, nominal.m
     k = r.shape[0]
     xs, ts, rs = ca.SX.sym("x", n), ca.SX.sym("t"), ca.SX.sym("r", m)

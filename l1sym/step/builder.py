@@ -2,9 +2,17 @@
 
 At ``t_k`` the controller reads ``x_k`` and ``r_k`` (and, scheduled, ``p_k``), computes
 ``sigma_hat_k`` (Eq. 20), outputs ``u_a,k`` (law output plus its direct feed-through of
-``sigma_hat_k``) and advances the predictor (Eq. 3) and the law's states to ``t_{k+1}`` by the exact
-zero-order-hold discretisation of their continuous dynamics with ``x_k, r_k, sigma_hat_k, u_a,k``
-held.
+``sigma_hat_k``) and the total command ``u_k = -k_x x_k + K_r r_k + u_a,k``, and advances the predictor
+(Eq. 3) and the law's states to ``t_{k+1}`` by the exact zero-order-hold discretisation of their
+continuous dynamics with ``x_k, r_k, sigma_hat_k, u_a,k`` held.
+
+Which output drives the plant is the controller's explicit ``baseline``: ``continuous`` (the paper's
+model: the baseline acts in continuous time inside ``A_m``, the plant receives ``u_a``; ``u_k`` is then
+the sample at ``t_k`` of the analogue command, for monitoring) or ``digital`` (the flight computer
+computes the whole command: the plant, open-loop ``A_p``, receives ``u_k`` held over the sample).  The
+predictor stays on the design model ``A_m`` in both: with a digital baseline the true sampled loop
+differs from the one the predictor assumes by ``O(Ts)`` (the held ``-k_x x_k`` against a continuous
+``-k_x x(t)``), which the adaptation sees as a state-dependent uncertainty of that size.
 
 :func:`build_controller` makes this step for any :class:`~l1sym.design.graph.Design`: an LTI design's
 matrices are numbers, so ``e^{A_s Ts}``, ``Phi(Ts)``, the gain and the law's ZOH are computed once
@@ -20,12 +28,13 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..config.values import as_matrix, as_positive, as_vector
+from ..config.values import as_matrix, as_positive, as_vector, check_choice
 from ..design.adaptation import Adaptation, design_adaptation
 from ..design.graph import Design, lti_design
 from ..design.blocks import filter_orders
 from ..design.laws import LawBlock, build_law
 from ..design.model import DesignModel
+from ..errors import ConfigError
 from ..zoh import zoh
 
 __all__ = ["ControllerOptions", "Controller", "build_controller", "controller_from_config", "const"]
@@ -55,6 +64,11 @@ class ControllerOptions:
     omega_unmatched: float = 40.0
     L_p: np.ndarray | None = None
     filter_order: int | tuple[int, ...] = 1
+    baseline: str = "continuous"
+
+
+#: Where the baseline acts (see the module docstring); the plant input is the step's output of that name.
+PLANT_INPUT = {"continuous": "u_a", "digital": "u"}
 
 
 @dataclass(frozen=True)
@@ -70,7 +84,8 @@ class Controller:
     adaptation : Adaptation
         Predictor and adaptation matrices at the nominal p.
     step : casadi.Function
-        ``step(q, x, r) -> (q_next, u_a, sigma_hat)``, with a fourth input ``p`` when scheduled.
+        ``step(q, x, r) -> (q_next, u_a, sigma_hat, u)``, with a fourth input ``p`` when scheduled;
+        ``u = -k_x x + K_r r + u_a`` is the total command.
     scheduled : bool
         True when the step takes p (explicit, never sniffed from the Function).
     """
@@ -90,6 +105,16 @@ class Controller:
     @property
     def Ts(self) -> float:
         return self.options.Ts
+
+    @property
+    def baseline(self) -> str:
+        """``continuous`` or ``digital`` (see the module docstring)."""
+        return self.options.baseline
+
+    @property
+    def plant_input(self) -> str:
+        """The step's output the plant receives: ``u_a`` (continuous baseline) or ``u`` (digital)."""
+        return PLANT_INPUT[self.options.baseline]
 
     @property
     def n_q(self) -> int:
@@ -113,7 +138,7 @@ class Controller:
             return self
         return build_controller(self.design.frozen(p), self.options.law, self.options.Ts,
                                 **{k: getattr(self.options, k) for k in ("omega_matched", "omega_unmatched",
-                                                                         "L_p", "filter_order")})
+                                                                         "L_p", "filter_order", "baseline")})
 
 
 def _norm_bound(design: Design, p, expr, Ts: float) -> float:
@@ -157,16 +182,19 @@ def _step_function(design: Design, law: str, options: ControllerOptions) -> tupl
     drive = (ca.mtimes(_c(M.B_1), ca.mtimes(_c(M.K_r), r) + u_a) + ca.mtimes(_c(B), sigma_hat)
              - ca.mtimes(const(L_p), x))
     xhat_next = ca.mtimes(_c(Ad), xhat) + ca.mtimes(_c(Phi), drive)
+    # the total command: the baseline's -k_x x + K_r r and the adaptive signal (k_x = 0 for an A_m config)
+    u = ca.mtimes(_c(M.K_r), r) - ca.mtimes(_c(M.k_x), x) + u_a
     inputs, names = [q, x, r], ["q", "x", "r"]
     if design.scheduled:
         inputs, names = inputs + [p], names + ["p"]
-    step = ca.Function("step", inputs, [ca.vertcat(xhat_next, qf_next), u_a, sigma_hat],
-                       names, ["q_next", "u_a", "sigma_hat"])
+    step = ca.Function("step", inputs, [ca.vertcat(xhat_next, qf_next), u_a, sigma_hat, u],
+                       names, ["q_next", "u_a", "sigma_hat", "u"])
     return step, law_block
 
 
 def build_controller(design: Design | DesignModel, law: str, Ts: float, *, omega_matched: float = 40.0,
-                     omega_unmatched: float = 40.0, L_p=None, filter_order=1) -> Controller:
+                     omega_unmatched: float = 40.0, L_p=None, filter_order=1,
+                     baseline: str = "continuous") -> Controller:
     """Build the controller step for ``design`` and ``law``.
 
     Parameters
@@ -182,6 +210,9 @@ def build_controller(design: Design | DesignModel, law: str, Ts: float, *, omega
         Predictor gain (default zeros).
     filter_order : int or sequence of int
         Filter order, one number or one per input channel.
+    baseline : {'continuous', 'digital'}
+        Where the baseline acts (see the module docstring); ``digital`` needs a design with ``k_x``
+        (``A_p`` with baseline poles).
 
     Returns
     -------
@@ -196,8 +227,13 @@ def build_controller(design: Design | DesignModel, law: str, Ts: float, *, omega
     n, m = design.n, design.m
     Ts = as_positive(Ts, "controller.Ts")
     L_p = None if L_p is None else as_matrix(L_p, "controller.L_p", (n, n))
+    check_choice(baseline, "controller.baseline", tuple(PLANT_INPUT))
+    if baseline == "digital" and not design.scheduled and design.nominal.k_x is None:
+        raise ConfigError("controller.baseline 'digital' needs the design as A_p with baseline poles (the step "
+                          "computes -k_x x; a design given as A_m has its baseline inside A_m)")
     options = ControllerOptions(law, Ts, omega_matched, omega_unmatched, L_p,
-                                filter_orders(filter_order, m) if not isinstance(filter_order, int) else filter_order)
+                                filter_orders(filter_order, m) if not isinstance(filter_order, int) else filter_order,
+                                baseline)
     adaptation = design_adaptation(design.nominal, Ts, L_p)   # validates A_s and Phi at the nominal point
     step, law_block = _step_function(design, law, options)
     if design.scheduled:
@@ -208,13 +244,15 @@ def build_controller(design: Design | DesignModel, law: str, Ts: float, *, omega
     return Controller(design, options, law_block, adaptation, step, design.scheduled)
 
 
-def controller_from_config(config, law: str | None = None) -> Controller:
+def controller_from_config(config, law: str | None = None, *, design: Design | None = None) -> Controller:
     """The controller of a :class:`l1sym.config.Config` (``law`` overrides its law).
 
-    A config with a ``[schedule]`` gives a scheduled controller (its step takes p).
+    A config with a ``[schedule]`` gives a scheduled controller (its step takes p).  ``design`` is the
+    config's design when the caller has it already (e.g. frozen at one p); by default it is built here.
     """
     from ..design.build import design_from_config
 
     c = config.controller
-    return build_controller(design_from_config(config), law or c.law, c.Ts, omega_matched=c.omega_matched,
-                            omega_unmatched=c.omega_unmatched, L_p=c.L_p, filter_order=c.filter_order)
+    return build_controller(design_from_config(config) if design is None else design, law or c.law, c.Ts,
+                            omega_matched=c.omega_matched, omega_unmatched=c.omega_unmatched, L_p=c.L_p,
+                            filter_order=c.filter_order, baseline=c.baseline)
