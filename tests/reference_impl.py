@@ -75,8 +75,14 @@ def zero_dynamics_inverse(A_m, B_1, B_2, C, w):
     return lowpass_ss(w, m) * inverse
 
 
-def simulate_reference(A_m, B_1, C, law, Ts, w1, w2, L_p, f, r, *, B_2=None, Lam=None, x0=None, tau=0.0):
-    """Constant f = [f1; f2]; r (k x m) samples; returns (x, u_a, sigma_hat) rows at t_k."""
+def simulate_reference(A_m, B_1, C, law, Ts, w1, w2, L_p, f, r, *, B_2=None, Lam=None, x0=None, tau=0.0,
+                       digital=None):
+    """Constant f = [f1; f2]; r (k x m) samples; returns (x, u_a, sigma_hat) rows at t_k.
+
+    ``digital = (A_p, k_x)``: a digital baseline -- the plant is the open-loop ``A_p``, receiving the whole
+    command ``u_k = -k_x x_k + K_r r_k + u_a,k`` held over the sample (and delayed by ``tau``), each sample
+    discretised by ``scipy.linalg.expm`` of the augmented matrix; the fourth return value is ``u``.
+    """
     n, m = B_1.shape
     if B_2 is None:
         B_2 = unmatched(B_1)
@@ -94,6 +100,8 @@ def simulate_reference(A_m, B_1, C, law, Ts, w1, w2, L_p, f, r, *, B_2=None, Lam
     Fd, Gd = zoh(Lq.A, Lq.B, Ts) if nf else (np.zeros((0, 0)), np.zeros((0, n)))
     # plant: xdot = A_m x + [B_1 K_r, B_1 Lam, B f] [r; u; 1]
     G = np.hstack([B_1 @ K_r, B_1 @ Lam, (B @ f).reshape(-1, 1)])
+    if digital is not None:
+        return _digital(digital, B_1, B, K_r, Lam, f, e_s, Bs, gain, Lq, Fd, Gd, L_p, Ts, tau, r, x0)
     d = int(np.floor(tau / Ts + 1e-9)); delta = tau - d * Ts
     if delta < 1e-9 * Ts:
         delta = 0.0
@@ -152,3 +160,37 @@ def controller_reference(A_m, B_1, C, law, Ts, w1, w2, L_p, B_2=None):
     Cm = np.vstack([Uq, Sq])
     Dm = np.vstack([np.hstack([Ux, np.zeros((m, m))]), np.hstack([Sx, np.zeros((n, m))])])
     return A, Bm, Cm, Dm
+
+
+def _digital(digital, B_1, B, K_r, Lam, f, e_s, Bs, gain, Lq, Fd, Gd, L_p, Ts, tau, r, x0):
+    """The loop of :func:`simulate_reference` with a digital baseline (see there)."""
+    A_p, k_x = (np.asarray(M, float) for M in digital)
+    n, m = B_1.shape
+    nf = Lq.nstates
+    G = np.hstack([B_1 @ Lam, (B @ f).reshape(-1, 1)])          # xdot = A_p x + G [u; 1]
+
+    def hold(h):
+        M = np.zeros((n + m + 1, n + m + 1))
+        M[:n, :n], M[:n, n:] = A_p * h, G * h
+        E = scipy.linalg.expm(M)
+        return E[:n, :n], E[:n, n:]
+
+    d = int(np.floor(tau / Ts + 1e-9)); delta = tau - d * Ts
+    delta = 0.0 if delta < 1e-9 * Ts else delta
+    x = np.zeros(n) if x0 is None else np.array(x0, float)
+    xhat, q = x.copy(), np.zeros(nf)
+    X, U, S, UT = [], [], [], []
+    for i in range(r.shape[0]):
+        sig = gain @ (xhat - x)
+        ua = (Lq.C @ q if nf else np.zeros(m)) + Lq.D @ sig
+        u = -k_x @ x + K_r @ r[i] + ua
+        X.append(x.copy()); U.append(ua); S.append(sig); UT.append(u)
+        past = lambda j: UT[i - j] if i - j >= 0 else np.zeros(m)   # noqa: E731
+        xhat = e_s @ xhat + Bs @ (B_1 @ (K_r @ r[i] + ua) + B @ sig - L_p @ x)
+        if nf:
+            q = Fd @ q + Gd @ sig
+        spans = [(delta, past(d + 1)), (Ts - delta, past(d))] if delta > 0 else [(Ts, past(d))]
+        for h, v in spans:
+            Ad, Bd = hold(h)
+            x = Ad @ x + Bd @ np.concatenate([v, [1.0]])
+    return np.array(X), np.array(U), np.array(S), np.array(UT)
