@@ -390,6 +390,66 @@ for _what, _plant, _message in [
 ]:
     case(f"names: {_what}", ["simulate", "config.toml", "--json", "s.json"], _message,
          {"config.toml": _nl_toml(seed_dict(plant=_plant, simulation={"t_final": 1.0}))}, api="simulate")
+# -- the flight computer: digital baseline, loop breaks, requirements (issue 19) --------------------------------------
+_AP = {"A_m": None, "A_p": [[0.0, 0.0], [1.0, 0.0]], "baseline_poles": [[-5.0, 5.0], [-5.0, -5.0]]}
+_SP = open(os.path.join(os.path.dirname(__file__), "..", "analysis", "cases", "short_period.toml")).read()
+for _what, _tables, _message in [
+    ("baseline not a choice", {"controller": {"baseline": "analog"}},
+     r"controller.baseline must be one of continuous, digital; got 'analog'"),
+    ("baseline a number", {"controller": {"baseline": 1}}, r"controller.baseline must be one of continuous, digital; got 1"),
+    ("digital baseline of an A_m plant", {"controller": {"baseline": "digital"}},
+     r"controller.baseline 'digital' needs \[plant\] as A_p with baseline_poles"),
+    ("requirements standard unknown", {"requirements": {"standard": "MIL-STD-1797"}},
+     r"requirements.standard must be one of MIL-F-9490D, custom; got 'MIL-STD-1797'"),
+    ("requirements flight condition unknown", {"requirements": {"flight_condition": "cruise"}},
+     r"requirements.flight_condition must be one of operational, below_V0min, V_L, 1.15V_L; got 'cruise'"),
+    ("requirements an unsourced column", {"requirements": {"flight_condition": "V_L"}},
+     r"requirements.flight_condition select MIL-F-9490D Table III cell .* which l1sym does not serve"),
+    ("requirements an unsourced row", {"requirements": {"mode_frequency_hz": 0.01}},
+     r"requirements.mode_frequency_hz select MIL-F-9490D Table III cell \(f_M < 0.06 Hz"),
+    ("requirements above the first aeroelastic mode", {"requirements": {"mode_frequency_hz": 12.0,
+                                                                         "first_aeroelastic_hz": 8.0}},
+     r"requirements.mode_frequency_hz select MIL-F-9490D Table III cell \(f_M >= first aeroelastic mode"),
+    ("requirements mode frequency zero", {"requirements": {"mode_frequency_hz": 0.0}},
+     r"requirements.mode_frequency_hz must be > 0; got 0"),
+    ("requirements custom without its gain", {"requirements": {"standard": "custom", "phase_margin_deg_min": 45.0}},
+     r"requirements.standard 'custom' needs requirements.gain_margin_db_min"),
+    ("requirements a value with the standard", {"requirements": {"gain_margin_db_min": 8.0}},
+     r"requirements.gain_margin_db_min is for standard = 'custom'"),
+    ("requirements disk alpha beyond 2", {"requirements": {"disk_alpha_min": 3.0}},
+     r"requirements.disk_alpha_min must be in \[0, 2\]"),
+    ("requirements gain in dB too large", {"requirements": {"standard": "custom", "gain_margin_db_min": 100.0,
+                                                            "phase_margin_deg_min": 45.0}},
+     r"requirements.gain_margin_db_min must be in \[0, 60\] dB"),
+    ("requirements negative delay", {"requirements": {"delay_margin_s_min": -0.01}},
+     r"requirements.delay_margin_s_min must be >= 0; got -0.01"),
+    ("requirements phase a boolean", {"requirements": {"standard": "custom", "gain_margin_db_min": 6.0,
+                                                       "phase_margin_deg_min": True}},
+     r"requirements.phase_margin_deg_min must be a number; got bool True"),
+    ("requirements unknown key", {"requirements": {"gain_margin": 6.0}},
+     r"unknown key 'gain_margin' in \[requirements\]; did you mean 'gain_margin_db_min'\?"),
+]:
+    case(f"flight: {_what}", ["margins", "config.toml", "--json", "m.json"], _message,
+         {"config.toml": cfg(**_tables)}, api="margins")
+case("flight: [requirements] a number", ["margins", "config.toml"], r"\[requirements\] must be a table; got 3",
+     {"config.toml": cfg(simulation={"t_final": 1.0}).replace("name = ", "requirements = 3\nname = ", 1)})
+for _what, _argv, _files, _message in [
+    ("unknown loop break", ["margins", "--break", "input"], {}, r"argument --break: invalid choice: 'input'"),
+    ("loop break abbreviated", ["margins", "--brea", "actuator"], {}, r"unrecognized arguments: --brea"),
+    ("actuator break of an A_m plant", ["margins", "config.toml", "--break", "actuator"],
+     {"config.toml": cfg(simulation={"t_final": 1.0})}, r"--break actuator needs the baseline's command"),
+    ("plot of a continuous actuator", ["margins", "ap.toml", "--break", "actuator", "--plot", "m.png"],
+     {"ap.toml": cfg(plant=_AP)}, r"--plot with --break actuator of a continuous baseline"),
+    ("actuator with a dead actuator", ["margins", "ap.toml", "--break", "actuator", "--at-state", "0,0"],
+     {"ap.toml": cfg(plant=_AP, uncertainty={"actuator_gain": 0.0})}, r"du/dv .* is singular"),
+    ("digital baseline, codegen of A_m", ["codegen", "config.toml", "--out", "gen"],
+     {"config.toml": cfg(controller={"baseline": "digital"})}, r"controller.baseline 'digital' needs \[plant\] as A_p"),
+    ("short period: an unsourced cell", ["margins", "sp.toml", "--break", "actuator"],
+     {"sp.toml": _SP + "\n[requirements]\nflight_condition = \"1.15V_L\"\n"},
+     r"requirements.flight_condition select MIL-F-9490D Table III cell \(0.06 Hz <= f_M < first aeroelastic "
+     r"mode, at 1.15 V_L\)"),
+]:
+    case(f"flight: {_what}", _argv, _message, _files)
 
 
 def test_the_catalogue_is_big_enough_and_named_once():
