@@ -49,6 +49,35 @@ HEADER = ["case", "law", "stable", "GM", "GM low", "PM (deg) at rad/s", "DM s (s
           "second-method checks passed"]
 
 
+def _requirements_at_actuator():
+    """Both laws at the actuator (the total plant input, where MIL-F-9490D states its margins), digital and
+    continuous baseline, with the nominal verdict: the seed given as A_p, the NMP case, the short period."""
+    cases = {"seed (A_p form)": load_config(HERE / "cases" / "seed_digital.toml"),
+             # its 20 % elevator loss on the whole actuator, so that both baselines fly the same plant
+             "nmp-gamma": load_config(HERE / "cases" / "nmp_gamma.toml").replace(
+                 uncertainty={"input_gain": np.eye(1), "actuator_gain": 0.8}),
+             "short period, 200 Hz": load_config(HERE / "cases" / "short_period.toml")}
+    rows, reps = [], {}
+    for name, cfg in cases.items():
+        for baseline in ("digital", "continuous"):
+            rep = margins_config(cfg.replace(controller={"baseline": baseline}), FULL, verify=True,
+                                 loop_break="actuator")
+            reps[(name, baseline)] = rep
+            for law, e in rep["laws"].items():
+                r = e["requirements"]
+                if not e.get("internally_stable"):
+                    rows.append([name, baseline, law, "✗", "–", "–", "–", "–", "✗ (unstable)", "–"])
+                    continue
+                pm = "n/d" if e.get("phase_margin_reason") else f"{e['phase_margin_deg']:.3g}"
+                low = f"{20 * math.log10(e['gain_margin_lower']):.3g}" if e["gain_margin_lower"] else "–"
+                why = ", ".join(r["failing"] or r["not_evaluated"])
+                checks = e.get("verification") or []
+                rows.append([name, baseline, law, "✓", f"{e['gain_margin_db']:.3g}", low, pm,
+                             f"{e['delay_margin_s'] * 1e3:.3g}", {True: "✓", False: "✗", None: "?"}[r["pass"]]
+                             + (f" ({why})" if why else ""), f"{sum(c['ok'] for c in checks)}/{len(checks)}"])
+    return rows, reps
+
+
 def _python_control_rows(cfg, label):
     """What python-control 0.10's stability_margins says on our loops, against our numbers and eigenvalues."""
     rows = []
@@ -65,8 +94,8 @@ def _python_control_rows(cfg, label):
                      f"{fgm:.4g} at {fwpc:.4g}" if np.isfinite(fgm) else "∞ (missed)",
                      f"{o['gain_margin']:.4g} at {o['phase_crossover_rad_s'][0]:.4g}",
                      f"{o['phase_margin_deg']:.4g} at {o['crossover_rad_s']:.4g}",
-                     f"{loop.rho(gm * 1.01):.5f}" if np.isfinite(gm) else "–",
-                     f"{loop.rho(o['gain_margin'] * 0.99):.5f} / {loop.rho(o['gain_margin'] * 1.01):.5f}"])
+                     f"{loop.stability(gm * 1.01):.5f}" if np.isfinite(gm) else "–",
+                     f"{loop.stability(o['gain_margin'] * 0.99):.5f} / {loop.stability(o['gain_margin'] * 1.01):.5f}"])
     return rows
 
 
@@ -195,9 +224,15 @@ def run(out_dir: Path, progress: bool = True) -> Path:
             plot_loops({law: linearize_config(cfg, law) for law in laws}, reps[name]["laws"], out_dir / file,
                        title=f"{name}: loop broken at the plant input")
         sweep = _sweep(seed, progress)
+        req_rows, req_reps = _requirements_at_actuator()
     _tradeoff_plot(sweep, out_dir / "margins_tradeoff.png")
 
     s0 = reps["seed (L_p = 0)"]["laws"]
+    sd = req_reps[("seed (A_p form)", "digital")]["laws"]
+    spd = req_reps[("short period, 200 Hz", "digital")]["laws"]
+    req0 = sd["dcgain"]["requirements"]
+    gap_act = sd["original"]["gain_margin_db"] - sd["dcgain"]["gain_margin_db"]
+    gap_ua = 20 * math.log10(s0["original"]["gain_margin"] / s0["dcgain"]["gain_margin"])
     o, d = s0["original"], s0["dcgain"]
     ratios = _ratios(sweep)
     nm = reps["nmp-gamma"]["laws"]
@@ -254,6 +289,27 @@ def run(out_dir: Path, progress: bool = True) -> Path:
         "What the numbers support:", "",
         *_conclusions(sweep, ratios),
         "",
+        "## Requirements at the actuator", "",
+        "MIL-F-9490D states its margins at the actuator, one loop broken at a time; the table above breaks the loop "
+        "at u_a, inside the L1 augmentation. `l1sym margins --break actuator` breaks it at the total plant input "
+        "instead, and each law gets the verdict of the config's `[requirements]` (default the nominal row, "
+        f"{req0['gain_margin_db_min']:g} dB both ways and {req0['phase_margin_deg_min']:g}°; its source status: "
+        f"{req0['source']}). With the baseline in the flight computer's step (digital) the actuator is a discrete "
+        "point and every margin is the engine's; with the paper's continuous baseline it is a continuous point of "
+        "the sampled-data loop, where only the gain and delay margins are defined (n/d: no frequency response, "
+        "see `reports/flight_computer.md`), so the phase requirement cannot be judged (?). GM in dB, DM in ms; the "
+        "last column counts the second-method checks passed. The seed is given as the open-loop double "
+        "integrator whose baseline places the paper's A_m (`analysis/cases/seed_digital.toml`); the NMP case's "
+        "20 % elevator loss is put on the whole actuator, as `reports/flight_computer.md` explains.", "",
+        markdown_table(["case", "baseline", "law", "stable", "GM dB", "GM low dB", "PM deg", "DM ms",
+                        "MIL-F-9490D nominal", "checks"], req_rows),
+        f"At the actuator the two laws' gain margins on the seed are {gap_act:.2g} dB apart (at u_a: {gap_ua:.2g} dB): "
+        f"the dcgain law keeps {sd['dcgain']['gain_margin_db']:.3g} dB against the original's "
+        f"{sd['original']['gain_margin_db']:.3g} dB, "
+        f"phase {sd['dcgain']['phase_margin_deg']:.3g}° against {sd['original']['phase_margin_deg']:.3g}°, and on the "
+        f"unstable short-period airframe both need a least gain ({20 * math.log10(spd['dcgain']['gain_margin_lower']):.3g} "
+        f"and {20 * math.log10(spd['original']['gain_margin_lower']):.3g} dB) and pass; the original law on the "
+        "non-minimum-phase plant is the one failure, for want of internal stability.", "",
         "Speed: margins of both laws for the seed and the NMP case take a few hundredths of a second "
         "(`reports/bench_margins.md`).", "",
         f"Machine: {machine_line()}.", ""]

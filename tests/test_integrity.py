@@ -1,4 +1,6 @@
 """Results integrity: check and margins refuse to report from a self-contradicting model (l1sym.analysis.integrity)."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -26,8 +28,7 @@ def corrupt_jacobians(monkeypatch):
         K = original(controller, *a, **k)
         A = K.A.copy()
         A[0, 0] += 1e-6
-        return type(K)(A, *[getattr(K, f) for f in ("B_x", "B_r", "C_u", "D_ux", "D_ur", "C_s", "D_sx", "D_sr")],
-                       Ts=K.Ts)
+        return dataclasses.replace(K, A=A)
 
     monkeypatch.setattr(linearize_module, "controller_matrices", bad)
 

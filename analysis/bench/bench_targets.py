@@ -20,8 +20,9 @@ import numpy as np
 
 from l1sym import default_config, simulate_config
 from l1sym.codegen import generate_config
-from l1sym.report import machine_line, markdown_table, write_text_atomic
-from l1sym.targets import TARGETS, measure, run_qemu, run_target
+from l1sym.codegen.targets import TARGETS, measure, run_qemu, run_target
+from l1sym.io.files import write_text_atomic
+from l1sym.io.report import machine_line, markdown_table
 
 CASES = (("cortex-m7", "double"), ("cortex-m4", "float"), ("cortex-m4", "double"))
 

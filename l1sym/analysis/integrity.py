@@ -14,8 +14,8 @@ Each check compares two independent computations of one quantity:
 * the plant's ZOH from the augmented exponential (scipy's Pade ``expm``) equals a Taylor
   scaling-and-squaring exponential of the same Jacobians (:func:`l1sym.zoh.zoh_sx`);
 * the closed-loop poles from the assembled matrix equal those of the broken loop ``L(z)`` closed
-  by unit negative feedback (an independent interconnection), at every discrete break (the adaptive
-  signal, the actuator of a digital baseline, the output);
+  by unit negative feedback (an independent interconnection); at the other discrete breaks (the actuator
+  of a digital baseline, the output) the closed-loop matrices themselves;
 * (check only) the transmission zeros of ``H1`` by the deflated pencil and by AB08ND agree.
 """
 from __future__ import annotations
@@ -91,19 +91,24 @@ def loop_consistency(loops, controller, *, seed: int = 0) -> list[Consistency]:
     scale = max(1.0, float(np.max(np.abs(Phi @ B))))
     out.append(_check("plant ZOH: Pade expm = Taylor scaling and squaring",
                       max(np.max(np.abs(P.A[:n, :n] - Ad)), np.max(np.abs(P.B_f[:n] - Phi @ B)) / scale), 1e-10))
-    # the closed loop again by other interconnections: L(z) broken at each discrete point, closed by unit
-    # negative feedback
-    for at in loops.discrete_breaks():
+    # the closed loop again by another interconnection: L(z) closed by unit negative feedback
+    La, Lb, Lc, Ld = loops.loop_matrices()
+    closed = La - Lb @ np.linalg.solve(np.eye(m) + Ld, Lc)
+    poles = list(np.linalg.eigvals(loops.A_cl))
+    worst = 0.0
+    for pole in np.linalg.eigvals(closed):  # matched one to one, nearest first
+        d = [abs(pole - w) for w in poles]
+        worst = max(worst, min(d))
+        poles.pop(int(np.argmin(d)))
+    out.append(_check("closed-loop poles = L(z) closed by unit feedback", worst, 1e-8))
+    # ... and at the other discrete breaks, as matrices (same state order; eigenvalues of a near-multiple pole
+    # would move by sqrt(eps) under the pseudo-inverse's rounding, which says nothing about the interconnection)
+    scale = max(1.0, float(np.max(np.abs(loops.A_cl))))
+    for at in loops.discrete_breaks()[1:]:
         La, Lb, Lc, Ld = loops.loop_matrices(at)
         closed = La - Lb @ np.linalg.solve(np.eye(Lb.shape[1]) + Ld, Lc)
-        poles = list(np.linalg.eigvals(loops.A_cl))
-        worst = 0.0
-        for pole in np.linalg.eigvals(closed):  # matched one to one, nearest first
-            d = [abs(pole - w) for w in poles]
-            worst = max(worst, min(d))
-            poles.pop(int(np.argmin(d)))
-        name = "L(z)" if at == "adaptive" else f"L(z) broken at the {at}"
-        out.append(_check(f"closed-loop poles = {name} closed by unit feedback", worst, 1e-8))
+        out.append(_check(f"closed-loop matrix = L(z) broken at the {at} closed by unit feedback",
+                          np.max(np.abs(closed - loops.A_cl)) / scale, 1e-12))
     return [Consistency(f"{loops.law}: {c.name}", c.ok, c.value, c.tol) for c in out]
 
 
