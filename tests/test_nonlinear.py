@@ -172,7 +172,7 @@ def _reference_run(cfg, k):
         t = i * Ts
         r = np.array([0.1 if t >= 1.0 - 1e-12 else 0.0])
         X.append(x.copy())
-        q, u_a, _ = (np.asarray(v, dtype=float).ravel() for v in controller.step(q, x - xs, r))
+        q, u_a, _, _ = (np.asarray(v, dtype=float).ravel() for v in controller.step(q, x - xs, r))
 
         def rhs(_t, z, u_a=u_a, r=r):
             u = us - k_x @ (z - xs) + K_r @ r + lam * u_a
