@@ -14,7 +14,8 @@ Each check compares two independent computations of one quantity:
 * the plant's ZOH from the augmented exponential (scipy's Pade ``expm``) equals a Taylor
   scaling-and-squaring exponential of the same Jacobians (:func:`l1sym.zoh.zoh_sx`);
 * the closed-loop poles from the assembled matrix equal those of the broken loop ``L(z)`` closed
-  by unit negative feedback (an independent interconnection);
+  by unit negative feedback (an independent interconnection); at the other discrete breaks (the actuator
+  of a digital baseline, the output) the closed-loop matrices themselves;
 * (check only) the transmission zeros of ``H1`` by the deflated pencil and by AB08ND agree.
 """
 from __future__ import annotations
@@ -73,10 +74,10 @@ def loop_consistency(loops, controller, *, seed: int = 0) -> list[Consistency]:
     K = loops.controller
     n, m, nq = loops.n, loops.m, controller.n_q
     q, x, r = rng.normal(size=nq), rng.normal(size=n), rng.normal(size=m)
-    q_next, u_a, sigma = (np.asarray(v, dtype=float).ravel() for v in controller.step(q, x, r))
-    J = np.block([[K.A, K.B_x, K.B_r], [K.C_u, K.D_ux, K.D_ur], [K.C_s, K.D_sx, K.D_sr]])
+    q_next, u_a, sigma, u = (np.asarray(v, dtype=float).ravel() for v in controller.step(q, x, r))
+    J = np.block([[K.A, K.B_x, K.B_r], [K.C_u, K.D_ux, K.D_ur], [K.C_s, K.D_sx, K.D_sr], [K.C_c, K.D_cx, K.D_cr]])
     v = np.concatenate([q, x, r])
-    got = np.concatenate([q_next, u_a, sigma])
+    got = np.concatenate([q_next, u_a, sigma, u])
     # each row's error against the size of its own terms: a rounding-level bound, blind to no row
     terms = np.abs(J) @ np.abs(v)
     err = np.abs(got - J @ v) / np.maximum(terms, np.finfo(float).tiny)
@@ -100,6 +101,14 @@ def loop_consistency(loops, controller, *, seed: int = 0) -> list[Consistency]:
         worst = max(worst, min(d))
         poles.pop(int(np.argmin(d)))
     out.append(_check("closed-loop poles = L(z) closed by unit feedback", worst, 1e-8))
+    # ... and at the other discrete breaks, as matrices (same state order; eigenvalues of a near-multiple pole
+    # would move by sqrt(eps) under the pseudo-inverse's rounding, which says nothing about the interconnection)
+    scale = max(1.0, float(np.max(np.abs(loops.A_cl))))
+    for at in loops.discrete_breaks()[1:]:
+        La, Lb, Lc, Ld = loops.loop_matrices(at)
+        closed = La - Lb @ np.linalg.solve(np.eye(Lb.shape[1]) + Ld, Lc)
+        out.append(_check(f"closed-loop matrix = L(z) broken at the {at} closed by unit feedback",
+                          np.max(np.abs(closed - loops.A_cl)) / scale, 1e-12))
     return [Consistency(f"{loops.law}: {c.name}", c.ok, c.value, c.tol) for c in out]
 
 
