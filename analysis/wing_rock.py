@@ -17,7 +17,6 @@ Writes ``reports/wing_rock.md`` and its PNGs.  Run by ``l1sym report``, or alone
 from __future__ import annotations
 
 import math
-import sys
 import time
 import warnings
 from pathlib import Path

@@ -9,7 +9,6 @@ hand-assembled sampled closed loop, the output break by composing the step Funct
 import copy
 import math
 import shutil
-import warnings
 
 import numpy as np
 import pytest

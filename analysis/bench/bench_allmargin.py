@@ -17,8 +17,8 @@ import numpy as np
 
 from l1sym import allmargin, default_config
 from l1sym.config import config_from_dict
-from l1sym.linearize import linearize_config
-from l1sym.margins import as_engine_loop, loop_delay_model
+from l1sym.analysis.linearize import linearize_config
+from l1sym.analysis.margins import as_engine_loop, loop_delay_model
 
 REPEATS = 7
 MIMO = {  # tests/conftest.py MIMO
@@ -78,8 +78,9 @@ def main() -> None:
             m = (L.ninputs if loop is None else loop.m)
             med, lo, hi = timed(lambda: allmargin(L, delay_model=dm))
             ver, _, _ = timed(lambda: allmargin(L, delay_model=dm, verify=True), repeats=3)
-            pc = timed(lambda: ct.stability_margins(L))[0] if loop is None and m == 1 else float("nan")
-            print(f"{name:<40} {n:>6} {m:>2} {med:>10.4f} ({lo:.4f}, {hi:.4f}) {ver:>14.4f} {pc:>17.4f}")
+            pc = (f"{timed(lambda: ct.stability_margins(L))[0]:.4f}" if loop is None and m == 1
+                  else "n/a")
+            print(f"{name:<40} {n:>6} {m:>2} {med:>10.4f} ({lo:.4f}, {hi:.4f}) {ver:>14.4f} {pc:>17}")
 
 
 if __name__ == "__main__":

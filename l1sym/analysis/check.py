@@ -26,12 +26,12 @@ from ..design.adaptation import Adaptation, design_adaptation
 from ..design.blocks import Block
 from ..design.laws import LawBlock
 from ..design.model import DesignModel
-from ..errors import ConfigError, DimensionError, RealisationError, SamplingWarning, UnstableRealisationWarning
-from ..step.builder import Controller, controller_from_config
+from ..errors import ConfigError, DimensionError, SamplingWarning, UnstableRealisationWarning
+from ..step.builder import Controller
 from ..tolerances import UNIT_CIRCLE_TOL, ZERO_MATCH_RTOL
 from .assumptions import Verdict, assumption_1, assumption_2, assumption_3, assumption_4, assumption_5, h1_zeros
 from .integrity import loop_consistency, model_consistency, require_consistent
-from .linearize import LinearLoops, linearize, operating_point
+from .linearize import LinearLoops, law_loops
 from .zeros import transmission_zeros
 from ..io.text import complex_text
 from ..threads import single_blas_call
@@ -453,19 +453,14 @@ def _check(config: Config, design, p: float | None, nominal: bool, t: float, x) 
     base_zeros = None
     wanted = chk.laws if chk.laws is not None else law_names()
     order = ["none"] + [law for law in wanted if law != "none"]
-    for law in order:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UnstableRealisationWarning)
-                controller = controller_from_config(config, law, design=design)
-        except RealisationError as exc:
+    for law, controller, point, loops, error in law_loops(config, design, plant, order, t=t, x=x, p=p,
+                                                          nominal=nominal):
+        if error is not None:
             laws[law] = {"realisable": False, "internally_stable": None, "spectral_radius": None, "poles": [],
-                         "unstable_controller_poles": [], "unstable_law_poles": [], "evidence": str(exc)}
+                         "unstable_controller_poles": [], "unstable_law_poles": [], "evidence": str(error)}
             continue
         if controller.law.unstable:
             warnings.warn(f"law '{law}': {controller.law.notes[0]}", UnstableRealisationWarning, stacklevel=2)
-        point = operating_point(plant, controller, t=t, x=x, p=p, nominal=nominal)
-        loops = linearize(controller, plant, point)
         consistency += loop_consistency(loops, controller)
         entry = {"realisable": True, **law_stability(loops, controller.law, controller)}
         zc = closed_loop_zeros(loops)

@@ -23,7 +23,7 @@ Sign convention of the broken loop: ``L(z)`` is returned for *negative* feedback
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -442,3 +442,35 @@ def linearize_config(config, law: str | None = None, *, nominal: bool = False, p
         plant = plant.without_uncertainty()
     point = operating_point(plant, controller, t=t, x=x, p=p, nominal=nominal)
     return linearize(controller, plant, point)
+
+
+class LawLoop(NamedTuple):
+    """One law's linearised loop, or why it has none (``error``: the law is not realisable)."""
+
+    law: str
+    controller: Controller | None = None
+    point: OperatingPoint | None = None
+    loops: LinearLoops | None = None
+    error: Exception | None = None
+
+
+def law_loops(config, design, plant: TruePlant, laws, *, t: float = 0.0, x=None, p=None, nominal: bool = False):
+    """For each law of ``laws``: its controller on ``design``, the operating point of the loop with
+    ``plant`` and the loop linearised there (:class:`LawLoop`), in order.  A law that cannot be
+    realised (:class:`l1sym.errors.RealisationError`) comes back with ``error``; an unstable realisation's
+    warning is left to the caller, which reports it (``controller.law.unstable``)."""
+    import warnings
+
+    from ..errors import RealisationError, UnstableRealisationWarning
+    from ..step.builder import controller_from_config
+
+    for law in laws:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UnstableRealisationWarning)
+                controller = controller_from_config(config, law, design=design)
+        except RealisationError as exc:
+            yield LawLoop(law, error=exc)
+            continue
+        point = operating_point(plant, controller, t=t, x=x, p=p, nominal=nominal)
+        yield LawLoop(law, controller, point, linearize(controller, plant, point))

@@ -38,7 +38,7 @@ import numpy as np
 
 from .allmargin import STABLE_TOL, VERIFY_REL, Loop, allmargin, verify_multiloop_disk
 from .allmargin import verify_margins as _verify_margins
-from .linearize import LinearLoops, linearize
+from .linearize import LinearLoops
 from ..threads import single_blas_call
 
 __all__ = ["LOOP_BREAKS", "as_engine_loop", "channel_loop", "loop_delay_model", "loop_margins", "verify_margins",
@@ -201,13 +201,10 @@ def margins_config(config, laws=("original", "dcgain"), *, verify: bool = False,
 
 
 def _margins(config, design, laws, verify, nominal, t, x, p, exact_delay=True, loop_break="adaptive") -> dict[str, Any]:
-    import warnings
 
-    from ..errors import RealisationError, UnstableRealisationWarning
     from ..plant.true_plant import true_plant_from_config
-    from ..step.builder import controller_from_config
     from .integrity import loop_consistency, model_consistency, require_consistent
-    from .linearize import operating_point
+    from .linearize import law_loops
     from .requirements import attach_requirements, requirement_row
 
     c = config.controller
@@ -219,17 +216,12 @@ def _margins(config, design, laws, verify, nominal, t, x, p, exact_delay=True, l
     out: dict[str, Any] = {"loop_break": loop_break, "loop_break_where": LOOP_BREAKS[loop_break], "name": config.name,
                            "Ts": c.Ts, "baseline": c.baseline, "laws": {}}
     consistency = model_consistency(design.nominal, default_B2=config.plant.B_2 is None)
-    for law in laws:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UnstableRealisationWarning)
-                controller = controller_from_config(config, law, design=design)
-        except RealisationError as exc:
-            out["laws"][law] = {"realisable": False, "internally_stable": None, "evidence": str(exc)}
+    for law, controller, point, loops, error in law_loops(config, design, plant, laws, t=t, x=x, p=p,
+                                                          nominal=nominal):
+        if error is not None:
+            out["laws"][law] = {"realisable": False, "internally_stable": None, "evidence": str(error)}
             attach_requirements(out["laws"][law], req, loop_break)
             continue
-        point = operating_point(plant, controller, t=t, x=x, p=p, nominal=nominal)
-        loops = linearize(controller, plant, point)
         consistency += loop_consistency(loops, controller)
         entry = {"realisable": True, **loop_margins(loops, exact_delay=exact_delay, at=loop_break)}
         if controller.law.unstable:

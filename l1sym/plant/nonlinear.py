@@ -177,29 +177,17 @@ def nonlinear_true_plant(model: NonlinearModel, design, uncertainty, *, vary: tu
     baseline : {'continuous', 'digital'}
         ``digital``: ``v`` is the step's whole command (a deviation from the trim), ``u = lambda (u* + Lambda v)``.
     """
-    from .true_plant import TruePlant
+    from .true_plant import TruePlant, plant_symbols, uncertainty_terms
 
     n, m = design.n, design.m
     unc = uncertainty
-    t, x = ca.SX.sym("t"), ca.SX.sym("x", n)
-    v, r, d = ca.SX.sym("v", m), ca.SX.sym("r", m), ca.SX.sym("d", n)
     sizes, theta0 = _theta_blocks(model, vary, unc, design, n, m)
-    theta = ca.SX.sym("theta", int(sum(sizes)))
-    blocks, k0 = {}, 0
-    for name, size in zip(vary, sizes):
-        blocks[name] = theta[k0:k0 + size]
-        k0 += size
+    t, x, v, r, d, theta, blocks = plant_symbols(n, m, vary, sizes)
     params = ca.vertcat(*[blocks[name] if name in blocks else ca.SX(value)
                           for name, value in model.config.parameters.items()]) if model.p0.size else ca.SX(0, 1)
     M = design.expressions()
     B_1, B_2, k_x, K_r = (ca.DM(np.atleast_2d(A)) for A in (M.B_1, M.B_2, M.k_x, M.K_r))
-    f1 = blocks["f1"] if "f1" in blocks else unc.f1(t, x)
-    f2 = blocks["f2"] if "f2" in blocks else unc.f2(t, x)
-    if "input_gain" in blocks:
-        Lam = ca.reshape(blocks["input_gain"], m, m)
-    else:
-        Lam = unc.Lambda_t(t) if unc.Lambda_t is not None else ca.DM(unc.Lambda)
-    lam = unc.actuator_t(t) if unc.actuator_t is not None else 1.0
+    f1, f2, Lam, lam = uncertainty_terms(unc, blocks, t, x, m)
     x_trim, u_trim = ca.DM(model.x_trim), ca.DM(model.u_trim)
     if baseline == "digital":   # the step computed -k_x (x - x*) + K_r r + u_a: the actuator sees that alone
         u = lam * (u_trim + ca.mtimes(Lam, v))

@@ -32,12 +32,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from ..design.graph import Design
 from .signals import Uncertainty, no_uncertainty, schedule_signal, uncertainty_from_config
+
+if TYPE_CHECKING:
+    from .nonlinear import NonlinearModel
 
 __all__ = ["TruePlant", "true_plant", "true_plant_from_config", "VARIABLE"]
 
@@ -190,14 +194,7 @@ def true_plant(design: Design, uncertainty: Uncertainty, *, p_of_t: ca.Function 
                           "is the open-loop A_p)")
     n, m = design.n, design.m
     unc = uncertainty
-    t, x = ca.SX.sym("t"), ca.SX.sym("x", n)
-    v, r, d = ca.SX.sym("v", m), ca.SX.sym("r", m), ca.SX.sym("d", n)
-    sizes = [VARIABLE[k](n, m) for k in vary]
-    theta = ca.SX.sym("theta", int(sum(sizes)))
-    blocks, k0 = {}, 0
-    for name, size in zip(vary, sizes):
-        blocks[name] = theta[k0:k0 + size]
-        k0 += size
+    t, x, v, r, d, theta, blocks = plant_symbols(n, m, vary, [VARIABLE[k](n, m) for k in vary])
     scheduled = design.scheduled
     if scheduled and p_of_t is None:
         raise ValueError("a scheduled plant needs p_of_t")
@@ -209,13 +206,7 @@ def true_plant(design: Design, uncertainty: Uncertainty, *, p_of_t: ca.Function 
     A_m, B_1, B_2, k_x, K_r = mat(M.A_m), mat(M.B_1), mat(M.B_2), mat(M.k_x), mat(M.K_r)
     if "A_m" in blocks:
         A_m = A_m * ca.reshape(blocks["A_m"], n, n)  # element-wise factors (vec is column-major)
-    f1 = blocks["f1"] if "f1" in blocks else unc.f1(t, x)
-    f2 = blocks["f2"] if "f2" in blocks else unc.f2(t, x)
-    if "input_gain" in blocks:
-        Lam = ca.reshape(blocks["input_gain"], m, m)
-    else:
-        Lam = unc.Lambda_t(t) if unc.Lambda_t is not None else ca.DM(unc.Lambda)
-    lam = unc.actuator_t(t) if unc.actuator_t is not None else 1.0
+    f1, f2, Lam, lam = uncertainty_terms(unc, blocks, t, x, m)
     disturbance = ca.mtimes(B_2, f2) + ca.mtimes(ca.horzcat(B_1, B_2), d)
     if baseline == "digital":
         # the open-loop plant: A_p itself, or the (perturbed) A_m with the baseline's k_x taken back out
@@ -235,6 +226,33 @@ def true_plant(design: Design, uncertainty: Uncertainty, *, p_of_t: ca.Function 
     theta0 = _nominal_theta(vary, unc, design, n, m)
     return TruePlant(n, m, rhs, command, output, float(unc.tau), design.nominal.B, design, unc, scheduled, p_of_t,
                      tuple(vary), theta0, baseline=baseline)
+
+
+def plant_symbols(n: int, m: int, vary, sizes):
+    """The true plant's symbols ``t, x, v, r, d, theta`` and ``theta`` cut into the named ``vary`` blocks
+    (``sizes`` entries each, in order): ``(t, x, v, r, d, theta, blocks)``."""
+    t, x = ca.SX.sym("t"), ca.SX.sym("x", n)
+    v, r, d = ca.SX.sym("v", m), ca.SX.sym("r", m), ca.SX.sym("d", n)
+    theta = ca.SX.sym("theta", int(sum(sizes)))
+    blocks, k0 = {}, 0
+    for name, size in zip(vary, sizes):
+        blocks[name] = theta[k0:k0 + size]
+        k0 += size
+    return t, x, v, r, d, theta, blocks
+
+
+def uncertainty_terms(unc: Uncertainty, blocks: dict, t, x, m: int):
+    """``(f1, f2, Lambda, lambda)`` of the plant at ``(t, x)``: a drawn block of ``theta`` where the sweep
+    varies it, else the uncertainty's expression (``Lambda`` constant or in t, ``lambda`` the actuator's
+    effectiveness, 1 when not given)."""
+    f1 = blocks["f1"] if "f1" in blocks else unc.f1(t, x)
+    f2 = blocks["f2"] if "f2" in blocks else unc.f2(t, x)
+    if "input_gain" in blocks:
+        Lam = ca.reshape(blocks["input_gain"], m, m)
+    else:
+        Lam = unc.Lambda_t(t) if unc.Lambda_t is not None else ca.DM(unc.Lambda)
+    lam = unc.actuator_t(t) if unc.actuator_t is not None else 1.0
+    return f1, f2, Lam, lam
 
 
 def _nominal_theta(vary, unc: Uncertainty, design: Design, n: int, m: int) -> np.ndarray:
