@@ -134,6 +134,69 @@ def mu_bounds(M: np.ndarray) -> dict[str, Any]:
     return {"lower": lo, "upper": up, "Q": q, "D": np.exp(x), "sigma": float(np.linalg.norm(M, 2))}
 
 
+def _offset_sensitivity(Lz: np.ndarray) -> np.ndarray:
+    """``M = (I + L)^-1 - I/2`` at each frequency of a ``(k, m, m)`` response (non-finite where ``I + L`` is
+    singular)."""
+    I = np.eye(Lz.shape[-1])
+    with np.errstate(all="ignore"):
+        return np.linalg.solve(I[None] + Lz, np.broadcast_to(I, Lz.shape)) - 0.5 * I[None]
+
+
+def _grid_mu(M: np.ndarray, good: np.ndarray, sig: np.ndarray):
+    """Upper bounds of ``mu(M)`` on the grid: Osborne-balanced everywhere, optimised over ``D`` at the
+    ``MU_OPT_POINTS`` points where the Osborne bound could still beat the best optimised one.
+
+    Returns ``(ub0, xs, order, peak, peak_index)``: the Osborne bounds, the log-scalings (optimised ones
+    where optimised), the points by decreasing ``ub0``, the largest bound and where it is.
+    """
+    xs = np.zeros((M.shape[0], M.shape[1]))
+    xs[good] = _osborne(M[good])
+    ub0 = np.full(M.shape[0], -np.inf)
+    d = np.exp(xs[good])
+    ub0[good] = np.linalg.norm(d[:, :, None] * M[good] / d[:, None, :], 2, axis=(1, 2))
+    ub0 = np.minimum(ub0, sig)  # D = I is a scaling too
+    order = np.argsort(-ub0)
+    best_i, best = -1, -np.inf
+    for cnt, i in enumerate(order):
+        if not np.isfinite(ub0[i]) or ub0[i] <= best or cnt >= MU_OPT_POINTS:
+            break
+        ub_i, xs[i] = _mu_upper(M[i], xs[i])
+        if ub_i > best:
+            best_i, best = i, ub_i
+    rest = np.delete(np.arange(M.shape[0]), order[:MU_OPT_POINTS])
+    peak = max(best, float(np.max(ub0[rest], initial=-np.inf)))  # unoptimised points keep their (valid) bound
+    peak_i = best_i if peak == best else int(rest[np.argmax(ub0[rest])])
+    return ub0, xs, order, peak, peak_i
+
+
+def _refine_mu_peak(Mof, w, seg, xs_peak, peak, w_peak):
+    """The frequency of the ``mu`` peak refined between its grid neighbours (finite grid points only, never
+    across a boundary frequency); ``(peak, w_peak)``."""
+    from scipy.optimize import minimize_scalar  # lazy: `import l1sym` stays light
+
+    if not (np.isfinite(w_peak) and w_peak in w):
+        return peak, w_peak
+    k = int(np.flatnonzero(w == w_peak)[0])
+    for lo_i, hi_i in ((k - 1, k), (k, k + 1)):
+        if lo_i < 0 or hi_i >= w.size or seg[lo_i] != seg[hi_i]:
+            continue
+        f = lambda t: -_mu_upper(Mof(t)[0], xs_peak)[0]  # noqa: E731
+        res = minimize_scalar(f, bounds=(float(w[lo_i]), float(w[hi_i])), method="bounded",
+                              options={"xatol": 1e-8 * float(w[hi_i])})  # the peak is flat: 1e-8 in omega
+                                                                         # is ~1e-16 in mu
+        if np.isfinite(res.fun) and -res.fun > peak:
+            peak, w_peak = float(-res.fun), float(res.x)
+    return peak, w_peak
+
+
+def _worst_delta(Mp: np.ndarray, Q: np.ndarray):
+    """The destabilising diagonal perturbation at the peak: ``det(I - M Delta) = 0`` for
+    ``Delta = Q e^{-j psi} / rho(Q M)`` (``Q`` from the lower bound of ``mu``); None if ``rho = 0``."""
+    ev = np.linalg.eigvals(Mp @ np.diag(Q))
+    lam = ev[np.argmax(np.abs(ev))]
+    return Q * np.exp(-1j * np.angle(lam)) / abs(lam) if abs(lam) > 0 else None
+
+
 def multiloop_disk_margin(loop, *, omega: np.ndarray | None = None) -> dict[str, Any]:
     """Balanced multi-loop disk margin for simultaneous independent perturbations of every channel.
 
@@ -144,62 +207,25 @@ def multiloop_disk_margin(loop, *, omega: np.ndarray | None = None) -> dict[str,
     channels too).  ``gain_range`` and ``phase_deg`` follow from ``alpha``; ``worst_delta`` is the destabilising
     diagonal perturbation at ``rad_s``.
     """
-    from scipy.optimize import minimize_scalar  # lazy: `import l1sym` stays light
-
     loop = as_loop(loop)
     m = loop.m
     w = frequency_grid(loop) if omega is None else np.asarray(omega, dtype=float)
     bf, _ = boundary_frequencies(loop)
     seg = _segment_ids(w, bf)
-    I = np.eye(m)
 
     def Mof(om):
-        Lz = freqresp(loop, np.atleast_1d(om))
-        with np.errstate(all="ignore"):
-            return np.linalg.solve(I[None] + Lz, np.broadcast_to(I, Lz.shape)) - 0.5 * I[None]
+        return _offset_sensitivity(freqresp(loop, np.atleast_1d(om)))
 
     ends = [e for e in ([0.0] if not np.any(bf == 0.0) else []) + ([math.inf] if loop.continuous else [])]
     if loop.dt and not np.any(np.abs(bf - math.pi / loop.dt) <= BOUNDARY_GAP * math.pi / loop.dt):
         ends.append(math.pi / loop.dt)
     wall = np.concatenate([w, [e for e in ends if e not in w]])
-    Lz = freqresp(loop, wall, fast=True)
-    with np.errstate(all="ignore"):
-        M = np.linalg.solve(I[None] + Lz, np.broadcast_to(I, Lz.shape)) - 0.5 * I[None]
+    M = _offset_sensitivity(freqresp(loop, wall, fast=True))
     good = np.all(np.isfinite(M), axis=(1, 2))
     sig = np.full(wall.size, -np.inf)
     sig[good] = np.linalg.norm(M[good], 2, axis=(1, 2))
-    xs = np.zeros((wall.size, m))
-    xs[good] = _osborne(M[good])
-    ub0 = np.full(wall.size, -np.inf)
-    d = np.exp(xs[good])
-    ub0[good] = np.linalg.norm(d[:, :, None] * M[good] / d[:, None, :], 2, axis=(1, 2))
-    ub0 = np.minimum(ub0, sig)  # D = I is a scaling too
-    # optimise D where the Osborne bound could still beat the best optimised one
-    order = np.argsort(-ub0)
-    ub = ub0.copy()
-    best_i, best = -1, -np.inf
-    for cnt, i in enumerate(order):
-        if not np.isfinite(ub0[i]) or ub0[i] <= best or cnt >= MU_OPT_POINTS:
-            break
-        ub[i], xs[i] = _mu_upper(M[i], xs[i])
-        if ub[i] > best:
-            best_i, best = i, ub[i]
-    rest = np.delete(np.arange(wall.size), order[:MU_OPT_POINTS])
-    peak = max(best, float(np.max(ub0[rest], initial=-np.inf)))  # unoptimised points keep their (valid) bound
-    w_peak = float(wall[best_i]) if peak == best else float(wall[rest][np.argmax(ub0[rest])])
-    # refine the frequency of the peak between its grid neighbours (finite grid points only)
-    if np.isfinite(w_peak) and w_peak in w:
-        k = int(np.flatnonzero(w == w_peak)[0])
-        for lo_i, hi_i in ((k - 1, k), (k, k + 1)):
-            if lo_i < 0 or hi_i >= w.size or seg[lo_i] != seg[hi_i]:
-                continue
-            x_pk = xs[k].copy()
-            f = lambda t: -_mu_upper(Mof(t)[0], x_pk)[0]  # noqa: E731
-            res = minimize_scalar(f, bounds=(float(w[lo_i]), float(w[hi_i])), method="bounded",
-                                  options={"xatol": 1e-8 * float(w[hi_i])})  # the peak is flat: 1e-8 in omega
-                                                                             # is ~1e-16 in mu
-            if np.isfinite(res.fun) and -res.fun > peak:
-                peak, w_peak = float(-res.fun), float(res.x)
+    ub0, xs, order, peak, peak_i = _grid_mu(M, good, sig)
+    peak, w_peak = _refine_mu_peak(Mof, w, seg, xs[peak_i].copy(), peak, float(wall[peak_i]))
     Mp = Mof(w_peak)[0]
     bnd = mu_bounds(Mp)
     lo = bnd["lower"]
@@ -213,10 +239,7 @@ def multiloop_disk_margin(loop, *, omega: np.ndarray | None = None) -> dict[str,
                                [(float(e), float(v)) for e, v in zip(wall[w.size:], sig[w.size:])])
     lo = min(lo, peak)  # lo <= mu <= peak in exact arithmetic; rounding can invert them by ~eps
     out = disk_from_alpha(1.0 / peak if peak > 0 else None)
-    # the destabilising diagonal perturbation: det(I - M Delta) = 0 for Delta = Q e^{-j psi} / rho(Q M)
-    ev = np.linalg.eigvals(Mp @ np.diag(bnd["Q"]))
-    lam = ev[np.argmax(np.abs(ev))]
-    delta = bnd["Q"] * np.exp(-1j * np.angle(lam)) / abs(lam) if abs(lam) > 0 else None
+    delta = _worst_delta(Mp, bnd["Q"])
     out.update({
         "rad_s": w_peak,
         "alpha_upper_bound": 1.0 / lo if lo > 0 else None,
