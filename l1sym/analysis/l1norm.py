@@ -145,23 +145,30 @@ def _roots_in_step(P: np.ndarray, h: float, g0: np.ndarray, g1: np.ndarray, gd0:
     return np.concatenate(roots), np.concatenate(which)
 
 
-def _stepped(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, rtol: float, atol: float):
-    """Integrate ``|C e^{At} B|`` for every element of a Hurwitz ``A`` (see the module docstring)."""
-    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+def _balanced_tail(A: np.ndarray, B: np.ndarray, C: np.ndarray):
+    """``(A, B, C)`` balanced by a diagonal similarity, the Lyapunov matrix ``P`` of ``A' P + P A = -I`` and the
+    output part of the tail bound: the integral of element ``(i, j)`` from a state ``x`` on is at most
+    ``|P^-1/2 c_i| sqrt(x' P x) 2 lambda_max(P)``; returns ``(A, B, C, P, c_part)`` with ``c_part`` (p,)."""
+    n = A.shape[0]
     _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
     A = A * scale[None, :] / scale[:, None]
     B = B / scale[:, None]
     C = C * scale[None, :]
-    eig = np.linalg.eigvals(A)
     P_lyap = scipy.linalg.solve_continuous_lyapunov(A.T, -np.eye(n))
     P_lyap = 0.5 * (P_lyap + P_lyap.T)
     w, V = np.linalg.eigh(P_lyap)
-    lam_max = float(np.max(w))
     if not np.all(w > 0):
         raise DimensionError("L1 norm: the Lyapunov function of the system is not positive definite (A is at the "
                              "edge of stability)")
-    # tail bound of element (i, j) at state x: |P^-1/2 c_i| sqrt(x' P x) 2 lambda_max(P)
-    c_part = np.linalg.norm((C @ V) / np.sqrt(w)[None, :], axis=1) * 2.0 * lam_max   # (p,)
+    c_part = np.linalg.norm((C @ V) / np.sqrt(w)[None, :], axis=1) * 2.0 * float(np.max(w))
+    return A, B, C, P_lyap, c_part
+
+
+def _stepped(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, rtol: float, atol: float):
+    """Integrate ``|C e^{At} B|`` for every element of a Hurwitz ``A`` (see the module docstring)."""
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    A, B, C, P_lyap, c_part = _balanced_tail(A, B, C)
+    eig = np.linalg.eigvals(A)
     h = GRID / max(float(np.linalg.norm(A, 2)), 1e-300)
     E, Phi_h = zoh_matrices(A, h)
     CPhi = C @ Phi_h
