@@ -326,11 +326,6 @@ def _point_args(p):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .analysis.margins import LOOP_BREAKS
-    from .codegen.targets import TARGETS
-    from .config import law_names
-    from .simulate.sweep import EXECUTORS
-
     parser = _Parser(prog="l1sym", description="L1 adaptive controllers with the inverse-DC-gain law", allow_abbrev=False)
     parser.add_argument("--debug", action="store_true", help="print the traceback of an internal error")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -339,6 +334,19 @@ def build_parser() -> argparse.ArgumentParser:
     def add_parser(name, **kwargs):  # no abbreviated options: --jsn must not mean --json
         return _add(name, allow_abbrev=False, **kwargs)
     sub.add_parser = add_parser
+
+    _add_simulate(sub)
+    _add_check(sub)
+    _add_margins(sub)
+    _add_codegen(sub)
+    _add_sweep(sub)
+    _add_report(sub)
+    return parser
+
+
+def _add_simulate(sub) -> None:
+    """The ``l1sym simulate`` sub-command's options."""
+    from .config import law_names
 
     sim = sub.add_parser("simulate", help="run the sampled-data closed loop")
     _config_arg(sim)
@@ -350,6 +358,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="keep every K-th sample only (memory ~ samples / K; metrics at that resolution)")
     sim.set_defaults(func=cmd_simulate)
 
+
+def _add_check(sub) -> None:
+    """The ``l1sym check`` sub-command's options."""
     chk = sub.add_parser("check", help="assumptions 1-5, zeros, sampling and per-law internal stability")
     _config_arg(chk)
     chk.add_argument("--laws", type=_laws, metavar="L1,L2", help="laws to check (default: check.laws, every law)")
@@ -357,6 +368,11 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--plot", metavar="FILE.png", help="pole-zero map of the laws' closed loops")
     _point_args(chk)
     chk.set_defaults(func=cmd_check)
+
+
+def _add_margins(sub) -> None:
+    """The ``l1sym margins`` sub-command's options."""
+    from .analysis.margins import LOOP_BREAKS
 
     mar = sub.add_parser("margins", help="gain, phase, delay and disk margins, with the requirement verdicts")
     _config_arg(mar)
@@ -370,6 +386,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="check every margin by a second method; exit 3 if one fails")
     _point_args(mar)
     mar.set_defaults(func=cmd_margins)
+
+
+def _add_codegen(sub) -> None:
+    """The ``l1sym codegen`` sub-command's options."""
+    from .codegen.targets import TARGETS
+    from .config import law_names
 
     gen = sub.add_parser("codegen", help="C99 code of the controller step (the simulator's own Function)")
     _config_arg(gen)
@@ -385,6 +407,11 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--allow-unstable", action="store_true",
                      help="generate an internally unstable law (its header says so)")
     gen.set_defaults(func=cmd_codegen)
+
+
+def _add_sweep(sub) -> None:
+    """The ``l1sym sweep`` sub-command's options."""
+    from .simulate.sweep import EXECUTORS
 
     swp = sub.add_parser("sweep", help="Monte Carlo and grid sweeps, batched and parallel")
     _config_arg(swp)
@@ -404,13 +431,15 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--quiet", action="store_true", help="no progress bar")
     swp.set_defaults(func=cmd_sweep)
 
+
+def _add_report(sub) -> None:
+    """The ``l1sym report`` sub-command's options."""
     rep = sub.add_parser("report", help="run every study in analysis/ and write reports/")
     rep.add_argument("--analysis", default="analysis", help="directory of study scripts (default: analysis)")
     rep.add_argument("--out", default="reports", help="output directory (default: reports)")
     rep.add_argument("--only", nargs="*", metavar="STUDY", help="run only these studies (file stems)")
     rep.add_argument("--bench", action="store_true", help="also run the benchmarks (analysis/bench/)")
     rep.set_defaults(func=cmd_report)
-    return parser
 
 
 # -- the contract ---------------------------------------------------------------------------------
