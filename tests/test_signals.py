@@ -38,8 +38,11 @@ input_delay = {uniform = [0.0, 0.003]}
 def _start(tmp_path, *args):
     env = {**os.environ, "TMPDIR": str(tmp_path / "tmp")}
     (tmp_path / "tmp").mkdir(exist_ok=True)
+    # SIGINT back to its default in the child: a shell runs background jobs with SIGINT ignored, and a
+    # Python started with SIGINT ignored keeps it ignored (as it should: that is what nohup and & ask for)
     return subprocess.Popen([sys.executable, "-m", "l1sym.cli", *args], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _wait_for(predicate, timeout=120.0):
