@@ -109,11 +109,10 @@ def _point(args) -> dict:
 # -- the commands ---------------------------------------------------------------------------------
 
 def cmd_simulate(args, out) -> int:
-    from .io.files import write_rows_json
+    from .io.files import write_run_json
     from .io.plots import plot_runs
     from .io.text import format_simulation
-    from .simulate.closed_loop import MAX_RESULT_BYTES, check_run_size, simulate_config
-    from .simulate.metrics import run_metrics
+    from .simulate.closed_loop import MAX_RESULT_BYTES, RESULT_ROWS, check_run_size, run_record, simulate_config
 
     out.add(args.json, "--json"), out.add(args.npz, "--npz"), out.add(args.plot, "--plot")
     config = _load(args.config)
@@ -124,31 +123,18 @@ def cmd_simulate(args, out) -> int:
     start = time.perf_counter()
     result = simulate_config(config, law, decimate=args.decimate)
     wall = time.perf_counter() - start
-    metrics = run_metrics(result, t0=config.reference.t0, signal=config.reference.signal)
-    from .plant.nonlinear import plant_record
-    record = plant_record(config)
+    head, tail = run_record(config, law, result)
+    rows = {k: getattr(result, k) for k in RESULT_ROWS}
     if args.json:
-        head = {"name": config.name, "law": law, "Ts": result.Ts, **record}
         with out.open(args.json) as fh:
-            fh.write("{" + ", ".join(f"{_dumps(k)}: {_dumps(v)}" for k, v in head.items()))
-            for key in ("t", "y", "r", "u_a", "sigma_hat", "x", "u"):
-                fh.write(f', "{key}": ')
-                write_rows_json(fh, getattr(result, key))
-            fh.write(f', "metrics": {_dumps(metrics)}, "info": {_dumps(result.info)}}}\n')
+            write_run_json(fh, head, rows, tail)
     if args.npz:
         with out.open(args.npz, "wb") as fh:
-            np.savez(fh, **{k: getattr(result, k) for k in ("t", "y", "r", "u_a", "sigma_hat", "x", "u")})
+            np.savez(fh, **rows)
     if args.plot:
-        plot_runs([(law, result)], args.plot, title=f"{config.name}: law {law}", outputs=out, names=record)
-    print(format_simulation(config.name, law, result, metrics, config.reference.t0, wall, names=record))
+        plot_runs([(law, result)], args.plot, title=f"{config.name}: law {law}", outputs=out, names=head)
+    print(format_simulation(config.name, law, result, tail["metrics"], config.reference.t0, wall, names=head))
     return EXIT_OK
-
-
-def _dumps(v) -> str:
-    import json
-
-    from .io.files import jsonable
-    return json.dumps(jsonable(v), allow_nan=False, separators=(",", ":"))
 
 
 def _json_guard(config, decimate: int, limit: float) -> None:

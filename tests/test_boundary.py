@@ -1,5 +1,6 @@
 """The hardened boundary: every bad input through the command line -- exit 2, one line naming the field, the
-message pinned, nothing written, the temp dir untouched -- and through the Python API where it applies.
+message pinned, nothing written, the temp dir untouched -- and through the Python API where it applies
+(the functions and l1sym.Design; API_CASES at the end: bad arguments of Design's methods).
 
 Each case is named after what it tries.  Cases come from three places: the foundation's and the reliability
 issue's catalogues (tests/test_config.py BAD, tests/test_reliability.py MORE), and the hardening issue's
@@ -505,3 +506,92 @@ def _api_agrees(work, files, message, api):
     with warnings.catch_warnings(), pytest.raises(L1symError, match=message):
         warnings.simplefilter("ignore")
         fn(loads_config(text, source=str(work / "config.toml")))
+    from l1sym import Design  # and through the front door: the same refusal, at construction or in the method
+
+    with warnings.catch_warnings(), pytest.raises(L1symError, match=message):
+        warnings.simplefilter("ignore")
+        getattr(Design.from_config(work / "config.toml"), api)()
+
+
+# -- the Python front door (l1sym.Design): wrong types and values, each an L1symError naming the argument ------------
+def _api_cases():
+    import control as ct
+
+    from l1sym import CheckReport, Design, default_config
+
+    A, B, C = [[0.0, 1.0], [0.0, -0.5]], [[0.0], [2.0]], [[1.0, 0.0]]
+    G = ct.ss(A, B, C, 0)
+
+    def seed():
+        return Design.from_config(default_config())
+
+    def statespace(sys=G, **kw):
+        return lambda tmp: Design.from_statespace(sys, **kw)
+
+    def method(name, *args, **kw):
+        return lambda tmp: getattr(seed(), name)(*args, **kw)
+
+    poles = {"baseline_poles": [-2.0, -3.0]}
+    return [
+        ("a TransferFunction plant", statespace(ct.tf([1.0], [1.0, 1.0])), r"must be a control.StateSpace, not a "
+         r"TransferFunction"),
+        ("a discrete plant", statespace(ct.ss(A, B, C, 0, 0.1), **poles), r"must be continuous-time \(dt = 0\)"),
+        ("a plant with feed-through", statespace(ct.ss(A, B, C, 1.0), **poles), r"the plant's D must be zero"),
+        ("a plant tuple of two", statespace((A, B)), r"must be \(A, B, C\) or \(A, B, C, D\); got 2 entries"),
+        ("a plant of text", statespace("G"), r"must be a control.StateSpace or an \(A, B, C\[, D\]\) tuple; got str"),
+        ("a matrix of text", statespace(("A", B, C)), r"plant A must be a matrix of real numbers"),
+        ("a misspelt argument", statespace(baseline_pole=[-2.0, -3.0]), r"did you mean 'baseline_poles'"),
+        ("poles as text", statespace(baseline_poles="abc"), r"baseline_poles must be a list of poles"),
+        ("too few poles", statespace(baseline_poles=[-2.0]), r"plant.baseline_poles must list 2 poles"),
+        ("an unstable pole", statespace(baseline_poles=[2.0, -3.0]), r"baseline_poles must all have negative real"),
+        ("B_1 of the wrong height", statespace((A, [[0.0], [2.0], [1.0]], C), **poles),
+         r"plant.B_1 must be \(2, m\) to match A_p"),
+        ("an open-loop plant without poles", statespace(), r"A_m must be Hurwitz.*without baseline_poles"),
+        ("Ts as text", statespace(Ts="1e-3", **poles), r"controller.Ts must be a number; got the string"),
+        ("a negative Ts", statespace(Ts=-1.0, **poles), r"controller.Ts must be > 0"),
+        ("controller not a dict", statespace(controller=5, **poles), r"controller must be a dict of \[controller\]"),
+        ("uncertainty not a dict", statespace(uncertainty="x", **poles), r"\[uncertainty\] must be a table"),
+        ("an unknown uncertainty key", statespace(uncertainty={"f3": 1.0}, **poles), r"unknown key 'f3'"),
+        ("an unknown law", statespace(law="L1", **poles), r"controller.law must be one of"),
+        ("too few state names", statespace(state_names=["a"], **poles), r"plant.state_names must list 2 names"),
+        ("from_config of a number", lambda tmp: Design.from_config(3), r"needs a Config, a path to a TOML file"),
+        ("from_config of a missing file", lambda tmp: Design.from_config(tmp / "missing.toml"), r"does not exist"),
+        ("from_config of a bad table", lambda tmp: Design.from_config({"plant": 3}), r"\[plant\] must be a table"),
+        ("Design of text", lambda tmp: Design("x"), r"Design needs a l1sym Config"),
+        ("simulate an unknown law", method("simulate", law="foo"), r"law must be one of"),
+        ("simulate a negative t_final", method("simulate", t_final=-1.0), r"t_final must be > 0"),
+        ("simulate decimate 0", method("simulate", decimate=0), r"decimate must be a whole number >= 1"),
+        ("simulate a long x0", method("simulate", x0=[1.0, 2.0, 3.0]), r"simulation.x0 must have 2 entries"),
+        ("simulate an unknown integrator", method("simulate", integrator="euler"), r"integrator must be one of"),
+        ("check an unknown law", method("check", laws="foo"), r"laws must be one of"),
+        ("check nominal as text", method("check", nominal="yes"), r"nominal must be True or False"),
+        ("check a short state", method("check", x=[1.0]), r"x must have 2 entries"),
+        ("margins at an unknown break", method("margins", break_="input"), r"break_ must be one of adaptive"),
+        ("margins at the actuator of A_m", method("margins", break_="actuator"), r"needs the baseline's command"),
+        ("margins of no law", method("margins", laws=[]), r"laws must be a non-empty list"),
+        ("margins verify as text", method("margins", verify="yes"), r"verify must be True or False"),
+        ("codegen into None", method("codegen", None), r"out_dir must be a directory path"),
+        ("codegen an unknown target", lambda tmp: seed().codegen(tmp / "c", target="avr"), r"--target must be one"),
+        ("codegen force as text", lambda tmp: seed().codegen(tmp / "c", force="yes"), r"force must be True or False"),
+        ("a report into a directory", lambda tmp: CheckReport({}).to_json(tmp), r"exists and is a directory"),
+        ("a run into a number", lambda tmp: seed().simulate(t_final=0.1).to_json(3), r"path must be a file path"),
+        ("a sweep of a number", method("sweep", 3), r"spec must be a SweepSpec, a dict of its keys or a path"),
+        ("a loop of an unknown law", method("loop", "foo"), r"law must be one of"),
+    ]
+
+
+API_CASES = _api_cases()
+
+
+def test_the_api_catalogue_is_named_once():
+    names = [c[0] for c in API_CASES]
+    assert len(names) >= 40 and len(set(names)) == len(names)
+
+
+@pytest.mark.parametrize("what, call, message", API_CASES, ids=[c[0] for c in API_CASES])
+def test_bad_input_through_the_design_api(tmp_path, what, call, message):
+    before = _listing(tmp_path)
+    with warnings.catch_warnings(), pytest.raises(L1symError, match=message):
+        warnings.simplefilter("ignore")
+        call(tmp_path)
+    assert _listing(tmp_path) == before, "a file was written"

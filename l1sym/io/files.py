@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import ConfigError
 
 __all__ = ["OutputError", "Outputs", "check_target", "jsonable", "write_text_atomic", "write_json_atomic",
-           "write_rows_json", "TEMP_SUFFIX"]
+           "write_rows_json", "write_run_json", "TEMP_SUFFIX"]
 
 #: Temporaries end with this (so a test or a user can see none is left behind).
 TEMP_SUFFIX = ".l1sym"
@@ -210,6 +210,20 @@ def write_rows_json(fh: IO, arr: np.ndarray) -> None:
             fh.write(",")
         fh.write(text[1:-1])
     fh.write("]")
+
+
+def write_run_json(fh: IO, head: dict[str, Any], rows: dict[str, np.ndarray], tail: dict[str, Any]) -> None:
+    """One JSON object: the keys of ``head``, then each array of ``rows`` streamed (:func:`write_rows_json`),
+    then the keys of ``tail`` -- the layout of ``l1sym simulate --json``
+    (:func:`l1sym.simulate.closed_loop.run_record`)."""
+    def dumps(v):
+        return json.dumps(jsonable(v), allow_nan=False, separators=(",", ":"))
+
+    fh.write("{" + ", ".join(f"{dumps(k)}: {dumps(v)}" for k, v in head.items()))
+    for key, arr in rows.items():
+        fh.write(f", {dumps(key)}: ")
+        write_rows_json(fh, arr)
+    fh.write("".join(f", {dumps(k)}: {dumps(v)}" for k, v in tail.items()) + "}\n")
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:

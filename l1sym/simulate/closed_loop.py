@@ -25,7 +25,10 @@ from .runner import CHUNK, CHUNK_VM, backend_for, chunk_function, run_chunks
 from ..threads import single_blas_call
 
 __all__ = ["SimulationResult", "simulate", "simulate_config", "MAX_RESULT_BYTES", "result_bytes", "diverged_index",
-           "check_run_size"]
+           "check_run_size", "RESULT_ROWS", "run_record"]
+
+#: The row arrays of a run, in the order ``l1sym simulate --json`` writes them (one row per kept sample).
+RESULT_ROWS = ("t", "y", "r", "u_a", "sigma_hat", "x", "u")
 
 #: A run whose result rows would take more memory than this is refused before it starts.
 MAX_RESULT_BYTES = 4e9
@@ -273,3 +276,17 @@ def simulate_config(config, law: str | None = None, *, decimate: int = 1, **over
     kwargs.update(overrides)
     return simulate(controller, plant, r_of, samples=k, decimate=decimate, **kwargs)
 
+
+
+def run_record(config, law: str, result: SimulationResult) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The keys of ``l1sym simulate --json`` other than the rows :data:`RESULT_ROWS`, as ``(head, tail)``.
+
+    ``head`` is written before the rows (``name``, ``law``, ``Ts`` and the plant's ``names``, ``units`` --
+    :func:`l1sym.plant.nonlinear.plant_record`), ``tail`` after them (``metrics``, ``info``).
+    """
+    from ..plant.nonlinear import plant_record
+    from .metrics import run_metrics
+
+    metrics = run_metrics(result, t0=config.reference.t0, signal=config.reference.signal)
+    head = {"name": config.name, "law": law, "Ts": result.Ts, **plant_record(config)}
+    return head, {"metrics": metrics, "info": result.info}

@@ -1,0 +1,535 @@
+"""The Python front door: :class:`Design`, one validated case and everything l1sym makes from it.
+
+A :class:`Design` holds a :class:`l1sym.config.Config` and nothing else; each method calls the very
+function behind the matching command (:func:`~l1sym.simulate.closed_loop.simulate_config`,
+:func:`~l1sym.analysis.check.check_config`, :func:`~l1sym.analysis.margins.margins_config`,
+:func:`~l1sym.analysis.linearize.linearize_config`, :func:`~l1sym.codegen.generate.generate_config`,
+:func:`~l1sym.simulate.sweep.run_sweep`), so a method returns what the command's ``--json`` holds.
+:meth:`Design.from_statespace` builds the config from python-control objects or arrays by writing the
+TOML tables as a dict and handing them to the config loader: every value is checked there, and an
+error names the key the value would have in a config file (``controller.Ts``, ``plant.B_1``).
+
+Examples
+--------
+>>> import control as ct
+>>> import l1sym
+>>> G = ct.ss([[0.0, 1.0], [0.0, -0.5]], [[0.0], [2.0]], [[1.0, 0.0]], 0.0)
+>>> d = l1sym.Design.from_statespace(G, baseline_poles=[-2.0, -3.0], Ts=2e-3, law="dcgain")
+>>> d.config.plant.A_p.shape
+(2, 2)
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import Config, config_from_dict, law_names, load_config
+from .config.values import ConfigTypeError, as_number, as_vector, check_choice
+from .errors import ConfigError, DimensionError, StabilityError
+
+__all__ = ["Design"]
+
+#: python-control's default signal names (``x[0]``, ``u[0]``, ``y[0]``): not passed on as l1sym names.
+_DEFAULT_LABEL = re.compile(r"^[xuy]\[\d+\]$")
+#: The controller keys :meth:`Design.from_statespace` takes as arguments (more through ``controller=``).
+_CONTROLLER_KEYS = ("law", "Ts", "omega_matched", "omega_unmatched", "L_p", "filter_order")
+_PLANT_KEYS = ("B_2", "state_names", "input_names", "output_names", "units")
+
+
+def _plain(value: Any) -> Any:
+    """``value`` in the types a parsed TOML document has (lists, Python numbers), for the loader's checks."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def _poles(poles: Any) -> list:
+    """Baseline poles as the config writes them: real numbers, or ``[re, im]`` pairs for complex ones."""
+    if not isinstance(poles, (list, tuple, np.ndarray)):
+        raise ConfigTypeError(f"baseline_poles must be a list of poles (numbers, complex numbers or [re, im] pairs); "
+                              f"got {poles!r}")
+    out = []
+    for p in (poles.tolist() if isinstance(poles, np.ndarray) else poles):
+        p = p.item() if isinstance(p, np.generic) else p
+        if isinstance(p, complex):
+            out.append([p.real, p.imag] if p.imag != 0 else p.real)
+        else:
+            out.append(_plain(p))
+    return out
+
+
+def _matrices(sys: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, list[str]]]:
+    """``(A, B, C, labels)`` of a continuous-time ``control.StateSpace`` or an ``(A, B, C[, D])`` tuple; D = 0."""
+    labels: dict[str, list[str]] = {}
+    if isinstance(sys, (tuple, list)):
+        if len(sys) not in (3, 4):
+            raise DimensionError(f"a plant given as a tuple must be (A, B, C) or (A, B, C, D); got {len(sys)} entries")
+        mats, dt = list(sys) + [None] * (4 - len(sys)), 0
+    else:
+        try:
+            import control as ct
+        except ImportError:  # pragma: no cover - python-control is a dependency
+            raise ConfigTypeError("a plant object needs python-control; give (A, B, C) arrays instead") from None
+        if isinstance(sys, ct.TransferFunction):
+            raise ConfigTypeError("the plant must be a control.StateSpace, not a TransferFunction: the controller reads "
+                                  "the plant state x, so its coordinates must be yours (control.ss(G) would choose a "
+                                  "realisation for you)")
+        if not isinstance(sys, ct.StateSpace):
+            raise ConfigTypeError(f"the plant must be a control.StateSpace or an (A, B, C[, D]) tuple; got "
+                                  f"{type(sys).__name__} (a nonlinear plant is given in a config: [plant] states, "
+                                  "dynamics, trim)")
+        mats, dt = [sys.A, sys.B, sys.C, sys.D], sys.dt
+        for kind, names in (("state_names", sys.state_labels), ("input_names", sys.input_labels),
+                            ("output_names", sys.output_labels)):
+            if not all(_DEFAULT_LABEL.match(s) for s in names):
+                labels[kind] = list(names)
+    if dt not in (0, None):
+        raise ConfigError(f"the plant must be continuous-time (dt = 0): l1sym samples it at controller Ts itself; "
+                          f"got dt = {dt!r}")
+    for i, key in enumerate(("A", "B", "C")):
+        if isinstance(mats[i], (str, bytes, dict)) or mats[i] is None:
+            raise ConfigTypeError(f"plant {key} must be a matrix of real numbers; got {mats[i]!r}")
+    D = mats[3]
+    if D is not None:
+        D = np.asarray(_plain(D))
+        if D.dtype.kind not in "iuf" or D.size and np.any(D != 0):
+            raise ConfigError("the plant's D must be zero: the design model y = C x has no feed-through "
+                              f"(paper Eq. 1); got D = {D.tolist()!r}")
+    return mats[0], mats[1], mats[2], labels
+
+
+def _unknown(kwargs: dict[str, Any], known: list[str]) -> None:
+    for key in kwargs:
+        near = difflib.get_close_matches(key, known, n=1)
+        hint = f"; did you mean {near[0]!r}?" if near else f"; the arguments are {', '.join(known)}"
+        raise ConfigTypeError(f"Design.from_statespace got an unknown argument {key!r}{hint}")
+
+
+def _law(law: Any) -> str | None:
+    return None if law is None else check_choice(law, "law", law_names())
+
+
+def _laws(laws: Any, name: str = "laws") -> tuple[str, ...]:
+    if isinstance(laws, str):
+        laws = [laws]
+    if not isinstance(laws, (list, tuple)) or not laws:
+        raise ConfigTypeError(f"{name} must be a non-empty list of laws ({', '.join(law_names())}); got {laws!r}")
+    return tuple(check_choice(law, name, law_names()) for law in laws)
+
+
+def _flag(value: Any, name: str) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigTypeError(f"{name} must be True or False; got {value!r}")
+    return bool(value)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Design:
+    """One L1 design case: a validated :class:`~l1sym.config.Config`, and what the commands make of it.
+
+    Build it with :meth:`from_config` (a TOML file, a parsed dict or a ``Config``) or
+    :meth:`from_statespace` (a ``control.StateSpace`` or arrays).  Each method is one command:
+
+    ======================  ==========================  ===============================================
+    method                  command                     returns
+    ======================  ==========================  ===============================================
+    :meth:`simulate`        ``l1sym simulate --json``   :class:`~l1sym.results.SimulationRun`
+    :meth:`check`           ``l1sym check --json``      :class:`~l1sym.results.CheckReport` (a dict)
+    :meth:`margins`         ``l1sym margins --json``    :class:`~l1sym.results.MarginsReport` (a dict)
+    :meth:`loops`           (behind ``margins``)        :class:`~l1sym.analysis.linearize.LinearLoops`
+    :meth:`loop`            (behind ``margins``)        ``control.StateSpace``, the loop at ``u_a``
+    :meth:`closed_loop`     (behind ``check``)          ``control.StateSpace``, [r; f1; f2] -> [y; u_a; σ̂]
+    :meth:`codegen`         ``l1sym codegen``           :class:`~l1sym.codegen.generate.GeneratedCode`
+    :meth:`sweep`           ``l1sym sweep --json``      :class:`~l1sym.simulate.sweep.SweepResult`
+    ======================  ==========================  ===============================================
+
+    Parameters
+    ----------
+    config : Config
+        The case, as :func:`l1sym.load_config` returns it.
+
+    Raises
+    ------
+    ConfigTypeError
+        ``config`` is not a :class:`~l1sym.config.Config`.
+
+    See Also
+    --------
+    l1sym.design.graph.Design : the design model as a function of the scheduling variable (internal).
+    """
+
+    config: Config
+
+    def __post_init__(self):
+        from .config import require_config
+        from .design.build import design_from_config
+
+        require_config(self.config, "Design")
+        design_from_config(self.config)  # shapes, Hurwitz A_m, placeable poles: refused here, not at first use
+
+    # -- construction ---------------------------------------------------------------------------------
+
+    @classmethod
+    def from_config(cls, source: Config | str | os.PathLike | dict, *, law: str | None = None) -> "Design":
+        """A design from a config: a :class:`~l1sym.config.Config`, a TOML file's path, or a dict shaped like
+        a parsed TOML document (``{"plant": {...}, "controller": {...}}``).
+
+        Parameters
+        ----------
+        source : Config, str, path-like or dict
+        law : str, optional
+            Overrides ``controller.law``.
+
+        Returns
+        -------
+        Design
+
+        Raises
+        ------
+        ConfigError
+            The file does not exist or does not parse, or a value is bad (the message names its key).
+        ConfigTypeError
+            ``source`` is none of the accepted types.
+        DimensionError, StabilityError
+            Matrices whose shapes do not agree, an ``A_m`` that is not Hurwitz, unplaceable baseline poles.
+        """
+        if isinstance(source, Config):
+            config = source
+        elif isinstance(source, (str, os.PathLike)):
+            config = load_config(source)
+        elif isinstance(source, dict):
+            config = config_from_dict(_plain(source), source=str(source.get("name", "config")))
+        else:
+            raise ConfigTypeError(f"Design.from_config needs a Config, a path to a TOML file or a dict of its tables; "
+                                  f"got {type(source).__name__}")
+        return cls(config.with_law(law) if law is not None else config)
+
+    @classmethod
+    def from_statespace(cls, sys: Any, *, baseline_poles=None, Ts: float | None = None, law: str | None = None,
+                        omega_matched: float | None = None, omega_unmatched: float | None = None, L_p=None,
+                        filter_order=None, B_2=None, state_names=None, input_names=None, output_names=None,
+                        units: dict[str, str] | None = None, name: str = "statespace",
+                        controller: dict[str, Any] | None = None, **tables: dict[str, Any]) -> "Design":
+        """A design from a python-control plant ``xdot = A x + B u, y = C x`` (or the arrays).
+
+        With ``baseline_poles`` the system is the open-loop plant ``(A_p, B_1, C)`` and the baseline is
+        placed (``k_x = place(A_p, B_1, poles)``, ``A_m = A_p - B_1 k_x``); without, its ``A`` is taken as
+        ``A_m``, a closed loop with the baseline already in it (it must be Hurwitz).
+
+        Parameters
+        ----------
+        sys : control.StateSpace or tuple
+            Continuous time, ``D = 0``; or ``(A, B, C)`` / ``(A, B, C, D)``.  Its state, input and output
+            labels, when they are not python-control's defaults, become the names of the states, inputs
+            and outputs.
+        baseline_poles : list of complex, optional
+            The desired baseline closed-loop poles (conjugates both listed).
+        Ts, law, omega_matched, omega_unmatched, L_p, filter_order : optional
+            The ``[controller]`` keys (docs/config.md); None leaves the default.
+        B_2, state_names, input_names, output_names, units : optional
+            The further ``[plant]`` keys.
+        name : str
+            The case's name (headers, summaries).
+        controller : dict, optional
+            Further ``[controller]`` keys.
+        **tables : dict
+            Other tables of a config by name: ``uncertainty``, ``reference``, ``simulation``, ``check``, ...,
+            each a dict of its keys, e.g. ``uncertainty={"f1": 0.05}``.
+
+        Returns
+        -------
+        Design
+
+        Raises
+        ------
+        ConfigError
+            A bad value; the message names its config key (``controller.Ts``, ``plant.baseline_poles``).
+        ConfigTypeError
+            ``sys`` is not a StateSpace or a tuple of arrays, or an argument is unknown.
+        DimensionError
+            Shapes that do not agree.
+        StabilityError
+            ``A_m`` (the system itself, without ``baseline_poles``) not Hurwitz, or unstable baseline poles.
+        """
+        A, B, C, labels = _matrices(sys)
+        plant: dict[str, Any] = {"B_1": B, "C": C}
+        if baseline_poles is None:
+            plant["A_m"] = A
+        else:
+            plant.update(A_p=A, baseline_poles=_poles(baseline_poles))
+        given = dict(B_2=B_2, state_names=state_names, input_names=input_names, output_names=output_names,
+                     units=units)
+        plant.update({**labels, **{k: v for k, v in given.items() if v is not None}})
+        if controller is not None and not isinstance(controller, dict):
+            raise ConfigTypeError(f"controller must be a dict of [controller] keys; got {controller!r}")
+        ctrl = dict(controller or {})
+        args = dict(law=law, Ts=Ts, omega_matched=omega_matched, omega_unmatched=omega_unmatched, L_p=L_p,
+                    filter_order=filter_order)
+        ctrl.update({k: v for k, v in args.items() if v is not None})
+        others = [f.name for f in dataclasses.fields(Config) if f.name not in ("name", "plant", "controller")]
+        _unknown({k: v for k, v in tables.items() if k not in others},
+                 ["baseline_poles", *_CONTROLLER_KEYS, *_PLANT_KEYS, "name", "controller", *others])
+        doc = {"name": name, "plant": plant, "controller": ctrl, **tables}
+        config = config_from_dict(_plain(doc), source=name if isinstance(name, str) else "statespace")
+        try:
+            return cls(config)
+        except StabilityError as exc:
+            if baseline_poles is not None:
+                raise
+            raise StabilityError(f"{exc} (without baseline_poles the system is taken as A_m, the closed loop with "
+                                 "the baseline in it; for an open-loop plant give baseline_poles=[...])") from None
+
+    def with_law(self, law: str) -> "Design":
+        """The same design with another adaptive law (``none``, ``matched``, ``original``, ``dcgain``)."""
+        return Design(self.config.with_law(_law(law)))
+
+    # -- what it is -------------------------------------------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        """The case's name."""
+        return self.config.name
+
+    @property
+    def law(self) -> str:
+        """The config's adaptive law (the default of every method's ``law``)."""
+        return self.config.controller.law
+
+    @property
+    def Ts(self) -> float:
+        """The controller's sample time, s."""
+        return self.config.controller.Ts
+
+    @property
+    def model(self):
+        """The :class:`~l1sym.design.model.DesignModel` (``A_m``, ``B_1``, ``C``, ``B_2``, ``K_r``, ``H1_dc``, and
+        ``A_p``, ``k_x`` with a baseline); a scheduled design's at its nominal point."""
+        from .design.build import design_from_config
+
+        return design_from_config(self.config).nominal
+
+    def controller(self, law: str | None = None):
+        """The :class:`~l1sym.step.builder.Controller` of ``law`` (default: the config's): ``.step`` is the
+        ``casadi.Function`` the simulator steps and the C code computes."""
+        from .step.builder import controller_from_config
+
+        return controller_from_config(self.config, _law(law))
+
+    def __repr__(self) -> str:
+        M = self.config.plant
+        n = (M.A_m if M.A_m is not None else M.A_p).shape[0]
+        return f"Design({self.name!r}, n={n}, m={M.B_1.shape[1]}, law={self.law!r}, Ts={self.Ts:g})"
+
+    # -- the commands ---------------------------------------------------------------------------------
+
+    def _n(self) -> int:
+        M = self.config.plant
+        return (M.A_m if M.A_m is not None else M.A_p).shape[0]
+
+    def _point(self, at, nominal, t, x) -> dict[str, Any]:
+        """The operating-point arguments of check, margins and loops, checked."""
+        return {"at": None if at is None else as_number(at, "at"), "nominal": _flag(nominal, "nominal"),
+                "t": as_number(t, "t"), "x": None if x is None else as_vector(x, "x", self._n(), broadcast=False)}
+
+    def simulate(self, law: str | None = None, *, t_final: float | None = None, decimate: int = 1, x0=None,
+                 integrator: str | None = None, backend: str | None = None):
+        """Run the sampled-data closed loop (``l1sym simulate``).
+
+        Parameters
+        ----------
+        law : str, optional
+            Default: the config's.
+        t_final : float, optional
+            Overrides ``simulation.t_final``, s.
+        decimate : int
+            Keep every ``decimate``-th sample.
+        x0, integrator, backend : optional
+            Override ``simulation.x0``, ``simulation.integrator``, ``simulation.backend``.
+
+        Returns
+        -------
+        SimulationRun
+            The rows ``t``, ``y``, ``r``, ``u_a``, ``sigma_hat``, ``x``, ``u`` and the ``metrics``: the keys of
+            the command's JSON (``run.as_dict()``, ``run.to_json(path)``, ``run.summary()``).
+
+        Raises
+        ------
+        ConfigError
+            A bad override (the message names its key) or a run too long to hold.
+        """
+        import time
+
+        from .results import SimulationRun
+        from .simulate.closed_loop import check_run_size, run_record, simulate_config
+
+        config = self.config
+        if t_final is not None:
+            from .config.values import as_positive
+
+            config = config.replace(simulation={"t_final": as_positive(t_final, "t_final", key="simulation.t_final")})
+        overrides = {k: v for k, v in (("x0", x0), ("integrator", integrator), ("backend", backend)) if v is not None}
+        if "integrator" in overrides:
+            from .config import INTEGRATORS
+            check_choice(integrator, "integrator", INTEGRATORS)
+        law = _law(law) or config.controller.law
+        check_run_size(config, decimate)
+        start = time.perf_counter()
+        result = simulate_config(config, law, decimate=decimate, **overrides)
+        wall = time.perf_counter() - start
+        head, tail = run_record(config, law, result)
+        return SimulationRun(result, head, tail, t0=config.reference.t0, wall_s=wall)
+
+    def check(self, laws=None, *, at: float | None = None, nominal: bool = False, t: float = 0.0, x=None
+              ) -> dict[str, Any]:
+        """Assumptions 1-5, zeros, sampling and per-law internal stability: ``l1sym check --json``.
+
+        Parameters
+        ----------
+        laws : list of str, optional
+            Default: ``check.laws`` (every law).
+        at : float, optional
+            A scheduled design frozen at p = ``at``.
+        nominal : bool
+            The design model alone (no uncertainty).
+        t, x : optional
+            The operating point: time and (absolute) plant state; default the closed loop's equilibrium.
+
+        Returns
+        -------
+        CheckReport
+            The JSON document (a dict; docs/json.rst, ``check``).
+        """
+        from .analysis.check import check_config
+        from .results import CheckReport
+
+        config = self.config if laws is None else self.config.replace(check={"laws": _laws(laws)})
+        return CheckReport(check_config(config, **self._point(at, nominal, t, x)))
+
+    def margins(self, laws=("original", "dcgain"), *, break_: str = "adaptive", verify: bool = False,
+                at: float | None = None, nominal: bool = False, t: float = 0.0, x=None):
+        """Gain, phase, delay and disk margins of each law's loop: ``l1sym margins --json``.
+
+        Parameters
+        ----------
+        laws : list of str
+        break_ : {'adaptive', 'actuator', 'output'}
+            Where the loop is opened (the command's ``--break``): at the adaptive signal ``u_a``, at the
+            actuator (the total command, baseline included) or at the measured output.
+        verify : bool
+            Re-check every margin by a second method (``verification`` per law).
+        at, nominal, t, x : optional
+            As for :meth:`check`.
+
+        Returns
+        -------
+        MarginsReport
+            The JSON document (a dict; docs/json.rst, ``margins``).
+
+        Raises
+        ------
+        ConfigError
+            An unknown break, or a break the config cannot have (``actuator`` without a baseline).
+        """
+        from .analysis.margins import LOOP_BREAKS, margins_config
+        from .results import MarginsReport
+
+        check_choice(break_, "break_", LOOP_BREAKS)
+        return MarginsReport(margins_config(self.config, _laws(laws), verify=_flag(verify, "verify"),
+                                            loop_break=break_, **self._point(at, nominal, t, x)))
+
+    def loops(self, law: str | None = None, *, at: float | None = None, nominal: bool = False, t: float = 0.0,
+              x=None):
+        """The linearised sampled-data loops of ``law`` (:class:`~l1sym.analysis.linearize.LinearLoops`).
+
+        Parameters
+        ----------
+        law : str, optional
+        at, nominal, t, x : optional
+            As for :meth:`check` (``at``: a scheduled design frozen there, default its nominal p).
+
+        Returns
+        -------
+        LinearLoops
+            ``.loop_at_input()`` and ``.closed_loop()`` are ``control.StateSpace`` with ``dt = Ts``.
+        """
+        from .analysis.linearize import linearize_config
+
+        point = self._point(at, nominal, t, x)
+        return linearize_config(self.config, _law(law), nominal=point["nominal"], p=point["at"], t=point["t"],
+                                x=point["x"])
+
+    def loop(self, law: str | None = None, **point):
+        """``L(z)``, the loop broken at the plant input ``u_a`` (negative feedback), a ``control.StateSpace``;
+        ``point`` as for :meth:`loops`.  Its margins are ``l1sym.allmargin(L)``."""
+        return self.loops(law, **point).loop_at_input()
+
+    def closed_loop(self, law: str | None = None, **point):
+        """The closed loop ``[r; f1; f2] -> [y; u_a; sigma_hat]``, a ``control.StateSpace`` with ``dt = Ts``;
+        ``point`` as for :meth:`loops`."""
+        return self.loops(law, **point).closed_loop()
+
+    def codegen(self, out_dir: str | os.PathLike, *, law: str | None = None, prefix: str = "l1",
+                real: str = "double", form: str = "graph", target: str = "host", force: bool = False,
+                allow_unstable: bool = False):
+        """Write the controller step's C99 into ``out_dir`` (``l1sym codegen``; docs/c_api.md).
+
+        Parameters
+        ----------
+        out_dir : str or path-like
+            Created if missing; files l1sym did not write are not overwritten without ``force``.
+        law, prefix, real, form, target, force, allow_unstable :
+            As the command's options.
+
+        Returns
+        -------
+        GeneratedCode
+            The paths written (``.files``), the measured stack, the strict compiles' verdicts.
+        """
+        from .codegen.generate import generate_config
+
+        if not isinstance(out_dir, (str, os.PathLike)) or not str(out_dir):
+            raise ConfigTypeError(f"out_dir must be a directory path; got {out_dir!r}")
+        return generate_config(self.config, Path(out_dir), law=_law(law), prefix=prefix, real=real, form=form,
+                               target=target, force=_flag(force, "force"),
+                               allow_unstable=_flag(allow_unstable, "allow_unstable"))
+
+    def sweep(self, spec, *, executor: str = "serial", workers: int | None = None, progress: bool = False):
+        """Monte Carlo draws and grids (``l1sym sweep``; the spec's keys in docs/config.md).
+
+        Parameters
+        ----------
+        spec : SweepSpec, dict or path
+            A spec object, a dict of its TOML keys, or a spec file.
+        executor : {'serial', 'process', 'dask'}
+            ``serial`` by default here (the command's default is ``process``).
+        workers : int, optional
+        progress : bool
+            A progress bar on stderr.
+
+        Returns
+        -------
+        SweepResult
+            ``.runs`` (per-run metrics), ``.summary``, ``.info``: the command's JSON.
+        """
+        from .simulate.sweep import load_sweep_spec, run_sweep
+        from .simulate.sweep_spec import SweepSpec, sweep_spec_from_dict
+
+        if isinstance(spec, dict):
+            spec = sweep_spec_from_dict(_plain(spec), default_law=self.law)
+        elif isinstance(spec, (str, os.PathLike)):
+            spec = load_sweep_spec(spec, default_law=self.law)
+        elif not isinstance(spec, SweepSpec):
+            raise ConfigTypeError(f"spec must be a SweepSpec, a dict of its keys or a path; got {type(spec).__name__}")
+        return run_sweep(self.config, spec, executor=executor, workers=workers, progress=_flag(progress, "progress"))

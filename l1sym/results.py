@@ -1,0 +1,190 @@
+"""What the methods of :class:`l1sym.Design` return: the commands' JSON documents as Python objects.
+
+:class:`CheckReport` and :class:`MarginsReport` *are* the dicts behind ``l1sym check --json`` and
+``l1sym margins --json`` (the same keys, docs/json.rst), with the command's printed summary and an atomic
+JSON writer attached.  :class:`SimulationRun` holds a :class:`~l1sym.simulate.closed_loop.SimulationResult`
+and the rest of ``l1sym simulate --json`` (``name``, ``law``, ``Ts``, ``names``, ``units``, ``metrics``,
+``info``); ``run["y"]`` and ``run.y`` are the same rows.  Every formatter and writer is the command's own
+(:mod:`l1sym.io.text`, :mod:`l1sym.io.files`, :mod:`l1sym.io.plots`).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .config.values import ConfigTypeError
+
+__all__ = ["Report", "CheckReport", "MarginsReport", "SimulationRun"]
+
+
+def _target(path: Any, what: str) -> Path:
+    if not isinstance(path, (str, os.PathLike)) or not str(path):
+        raise ConfigTypeError(f"{what} must be a file path; got {path!r}")
+    return Path(path)
+
+
+class Report(dict):
+    """A command's JSON document: a ``dict`` with the command's keys, plus :meth:`summary` and :meth:`to_json`."""
+
+    #: The command whose ``--json`` this is.
+    command = ""
+
+    def summary(self) -> str:
+        """The text the command prints on stdout for this document."""
+        raise NotImplementedError
+
+    def to_json(self, path: str | os.PathLike) -> Path:
+        """Write the document as the command's ``--json`` does (all or nothing, non-finite numbers ``null``).
+
+        Raises
+        ------
+        OutputError
+            The target cannot be written (a directory, a missing folder, ...).
+        """
+        from .io.files import write_json_atomic
+
+        return write_json_atomic(_target(path, "path"), dict(self))
+
+
+class CheckReport(Report):
+    """The document of ``l1sym check --json``: ``assumptions``, ``nmp_zeros``, ``K_r``, ``H1_dc``, ``B_2``,
+    ``laws`` (per law ``internally_stable``, ``spectral_radius``, ``poles``, ...), ``names``, ``units``."""
+
+    command = "check"
+
+    def summary(self) -> str:
+        from .io.text import format_check
+
+        return format_check(self)
+
+
+class MarginsReport(Report):
+    """The document of ``l1sym margins --json``: ``loop_break``, ``laws`` (per law ``gain_margin_db``,
+    ``phase_margin_deg``, ``delay_margin_s``, ``disk_margin``, ``requirements``, ...), ``names``, ``units``."""
+
+    command = "margins"
+
+    def summary(self) -> str:
+        from .io.text import format_margins
+
+        return format_margins(self)
+
+
+_ROW_DOCS = {"t": "(k,) sample times t_k", "y": "(k, m) output at t_k", "r": "(k, m) reference sample",
+             "u_a": "(k, m) adaptive signal applied from t_k", "sigma_hat": "(k, n) estimate [sigma_1; sigma_2]",
+             "x": "(k, n) plant state at t_k", "u": "(k, m) total plant input at t_k"}
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationRun:
+    """One run of :meth:`l1sym.Design.simulate`: the rows and the rest of ``l1sym simulate --json``.
+
+    Attributes
+    ----------
+    result : SimulationResult
+        The rows ``t``, ``y``, ``r``, ``u_a``, ``sigma_hat``, ``x``, ``u`` (also attributes of the run).
+    head : dict
+        ``name``, ``law``, ``Ts``, ``names``, ``units`` (and a nonlinear plant's ``design_model``, ``trim``).
+    tail : dict
+        ``metrics`` (``diverged``, ``diverged_at_s``, per-channel errors ...) and ``info``.
+    t0 : float
+        The reference's start, for the summary.
+    wall_s : float
+        Wall time of the run, s.
+    """
+
+    result: Any
+    head: dict[str, Any]
+    tail: dict[str, Any]
+    t0: float
+    wall_s: float
+
+    @property
+    def metrics(self) -> dict[str, Any]:
+        """The JSON's ``metrics``."""
+        return self.tail["metrics"]
+
+    @property
+    def info(self) -> dict[str, Any]:
+        """The JSON's ``info`` (integrator, backend, samples, wall times)."""
+        return self.tail["info"]
+
+    @property
+    def law(self) -> str:
+        return self.head["law"]
+
+    @property
+    def Ts(self) -> float:
+        return self.head["Ts"]
+
+    @property
+    def diverged(self) -> bool:
+        """True when a state left the bound or stopped being finite (``metrics.diverged``)."""
+        return self.result.diverged
+
+    @property
+    def diverged_at_s(self) -> float | None:
+        return self.result.diverged_at_s
+
+    def as_dict(self) -> dict[str, Any]:
+        """Every key of ``l1sym simulate --json``, in its order, the rows as numpy arrays."""
+        from .simulate.closed_loop import RESULT_ROWS
+
+        return {**self.head, **{k: getattr(self.result, k) for k in RESULT_ROWS}, **self.tail}
+
+    def keys(self) -> list[str]:
+        return list(self.as_dict())
+
+    def __getitem__(self, key: str) -> Any:
+        doc = self.as_dict()
+        if key not in doc:
+            raise KeyError(f"{key!r} is not a key of l1sym simulate --json; the keys are {', '.join(doc)}")
+        return doc[key]
+
+    def summary(self) -> str:
+        """The text ``l1sym simulate`` prints for this run."""
+        from .io.text import format_simulation
+
+        return format_simulation(self.head["name"], self.law, self.result, self.metrics, self.t0, self.wall_s,
+                                 names=self.head)
+
+    def to_json(self, path: str | os.PathLike) -> Path:
+        """Write ``l1sym simulate --json``'s document, all or nothing."""
+        from .io.files import Outputs, write_run_json
+        from .simulate.closed_loop import RESULT_ROWS
+
+        path = _target(path, "path")
+        with Outputs() as out:
+            out.add(path, "path")
+            with out.open(path) as fh:
+                write_run_json(fh, self.head, {k: getattr(self.result, k) for k in RESULT_ROWS}, self.tail)
+            out.commit()
+        return path
+
+    def plot(self, path: str | os.PathLike, *, signals=("y", "u_a", "sigma_hat")) -> Path:
+        """The figure of ``l1sym simulate --plot`` (one panel per signal, the plant's names and units)."""
+        from .io.files import Outputs
+        from .io.plots import plot_runs
+
+        path = _target(path, "path")
+        with Outputs() as out:
+            out.add(path, "path")
+            plot_runs([(self.law, self.result)], path, title=f"{self.head['name']}: law {self.law}", outputs=out,
+                      names=self.head, signals=tuple(signals))
+            out.commit()
+        return path
+
+    def __repr__(self) -> str:
+        state = f"diverged at {self.diverged_at_s:g} s" if self.diverged else "did not diverge"
+        return (f"SimulationRun({self.head['name']!r}, law={self.law!r}, {len(self.result.t)} samples, {state})")
+
+
+def _row_property(key: str) -> property:
+    return property(lambda self: getattr(self.result, key), doc=_ROW_DOCS[key])
+
+
+for _key in _ROW_DOCS:
+    setattr(SimulationRun, _key, _row_property(_key))
+del _key
