@@ -237,7 +237,7 @@ class Design:
         baseline_poles : list of complex, optional
             The desired baseline closed-loop poles (conjugates both listed).
         Ts, law, omega_matched, omega_unmatched, L_p, filter_order : optional
-            The ``[controller]`` keys (docs/config.md); None leaves the default.
+            The ``[controller]`` keys (docs/config.rst); None leaves the default.
         B_2, state_names, input_names, output_names, units : optional
             The further ``[plant]`` keys.
         name : str
@@ -483,7 +483,7 @@ class Design:
     def codegen(self, out_dir: str | os.PathLike, *, law: str | None = None, prefix: str = "l1",
                 real: str = "double", form: str = "graph", target: str = "host", force: bool = False,
                 allow_unstable: bool = False):
-        """Write the controller step's C99 into ``out_dir`` (``l1sym codegen``; docs/c_api.md).
+        """Write the controller step's C99 into ``out_dir`` (``l1sym codegen``; docs/c_api.rst).
 
         Parameters
         ----------
@@ -506,7 +506,7 @@ class Design:
                                allow_unstable=_flag(allow_unstable, "allow_unstable"))
 
     def sweep(self, spec, *, executor: str = "serial", workers: int | None = None, progress: bool = False):
-        """Monte Carlo draws and grids (``l1sym sweep``; the spec's keys in docs/config.md).
+        """Monte Carlo draws and grids (``l1sym sweep``; the spec's keys in docs/config.rst).
 
         Parameters
         ----------

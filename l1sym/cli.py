@@ -350,7 +350,7 @@ def _add_check(sub) -> None:
     chk = sub.add_parser("check", help="assumptions 1-5, zeros, sampling and per-law internal stability")
     _config_arg(chk)
     chk.add_argument("--laws", type=_laws, metavar="L1,L2", help="laws to check (default: check.laws, every law)")
-    chk.add_argument("--json", metavar="FILE", help="write the check as JSON (SPEC §6)")
+    chk.add_argument("--json", metavar="FILE", help="write the check as JSON (docs: json.rst)")
     chk.add_argument("--plot", metavar="FILE.png", help="pole-zero map of the laws' closed loops")
     _point_args(chk)
     chk.set_defaults(func=cmd_check)
@@ -366,7 +366,7 @@ def _add_margins(sub) -> None:
     mar.add_argument("--break", dest="loop_break", choices=tuple(LOOP_BREAKS), default="adaptive",
                      help="where the loop is broken: adaptive (u_a, default), actuator (the total plant input) or "
                           "output (y)")
-    mar.add_argument("--json", metavar="FILE", help="write the margins as JSON (SPEC §6)")
+    mar.add_argument("--json", metavar="FILE", help="write the margins as JSON (docs: json.rst)")
     mar.add_argument("--plot", metavar="FILE.png", help="Bode and Nyquist of the laws' loops overlaid")
     mar.add_argument("--verify", action="store_true",
                      help="check every margin by a second method; exit 3 if one fails")
