@@ -378,7 +378,11 @@ class Design:
         if t_final is not None:
             from .config.values import as_positive
 
-            config = config.replace(simulation={"t_final": as_positive(t_final, "t_final", key="simulation.t_final")})
+            from .config.load import check_run_length
+
+            t_final = as_positive(t_final, "t_final", key="simulation.t_final")
+            check_run_length(t_final, config.controller.Ts)
+            config = config.replace(simulation={"t_final": t_final})
         overrides = {k: v for k, v in (("x0", x0), ("integrator", integrator), ("backend", backend)) if v is not None}
         if "integrator" in overrides:
             from .config import INTEGRATORS

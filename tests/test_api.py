@@ -201,6 +201,18 @@ def test_codegen_writes_the_step_that_reproduces_the_rows(tmp_path):
     np.testing.assert_allclose(np.loadtxt(out.splitlines()).reshape(run.u_a.shape), run.u_a, rtol=0, atol=1e-9)
 
 
+def test_sweep_is_the_commands_sweep(tmp_path):
+    from l1sym.simulate.sweep import load_sweep_spec, run_sweep
+
+    spec = {"laws": ["dcgain"], "draws": 3, "seed": 4, "t_final": 0.3, "random": {"f1": {"uniform": [-0.1, 0.1]}}}
+    d = Design.from_config(_short())
+    result = d.sweep(spec)
+    (tmp_path / "s.toml").write_text('laws = ["dcgain"]\ndraws = 3\nseed = 4\nt_final = 0.3\n'
+                                     '[random]\nf1 = {uniform = [-0.1, 0.1]}\n')
+    direct = run_sweep(d.config, load_sweep_spec(tmp_path / "s.toml", default_law="dcgain"), executor="serial")
+    assert result.info["runs"] == 3 and result.runs == direct.runs
+
+
 def test_every_error_is_an_l1sym_error():
     """Wrong types and values through each method: L1symError subclasses naming the argument (the catalogue of
     these is API_CASES in tests/test_boundary.py); a sample here for each base class."""

@@ -561,6 +561,8 @@ def _api_cases():
         ("simulate an unknown law", method("simulate", law="foo"), r"law must be one of"),
         ("simulate a negative t_final", method("simulate", t_final=-1.0), r"t_final must be > 0"),
         ("simulate decimate 0", method("simulate", decimate=0), r"decimate must be a whole number >= 1"),
+        ("simulate under one sample", method("simulate", t_final=1e-5),
+         r"simulation.t_final \(1e-05 s\) must cover at least one sample period"),
         ("simulate a long x0", method("simulate", x0=[1.0, 2.0, 3.0]), r"simulation.x0 must have 2 entries"),
         ("simulate an unknown integrator", method("simulate", integrator="euler"), r"integrator must be one of"),
         ("check an unknown law", method("check", laws="foo"), r"laws must be one of"),

@@ -21,7 +21,7 @@ from .tables import (BACKENDS, BASELINES, INTEGRATORS, CheckConfig, Config, Cont
 from .names import check_labels, check_units, plant_names
 from .values import RANGES, ConfigTypeError, as_count, as_matrix, as_number, as_positive, check_choice, check_keys
 
-__all__ = ["load_config", "loads_config", "default_config", "config_from_dict", "seed_config_text"]
+__all__ = ["load_config", "loads_config", "default_config", "config_from_dict", "seed_config_text", "check_run_length"]
 
 
 def _fields(cls) -> list[str]:
@@ -108,13 +108,18 @@ def config_from_dict(data: dict[str, Any], *, source: str = "config") -> Config:
     uncertainty = _uncertainty_table(data.get("uncertainty", {}), plant)
     reference = _reference_table(data.get("reference", {}))
     simulation = _simulation_table(data.get("simulation", {}))
-    if simulation.t_final < controller.Ts:
-        raise ConfigError(f"simulation.t_final ({simulation.t_final:g} s) must cover at least one sample period "
-                          f"(controller.Ts = {controller.Ts:g} s)")
+    check_run_length(simulation.t_final, controller.Ts)
     check = _check_table(data.get("check", {}))
     schedule = _schedule_table(data["schedule"], plant) if "schedule" in data else None
     requirements = _requirements_table(data.get("requirements", {}))
     return Config(name, plant, controller, uncertainty, reference, simulation, check, schedule, requirements)
+
+
+def check_run_length(t_final: float, Ts: float) -> None:
+    """A :class:`ConfigError` unless ``simulation.t_final`` covers at least one sample period ``Ts``."""
+    if t_final < Ts:
+        raise ConfigError(f"simulation.t_final ({t_final:g} s) must cover at least one sample period "
+                          f"(controller.Ts = {Ts:g} s)")
 
 
 def _name(name: Any) -> str:
