@@ -340,7 +340,7 @@ def _verdict_json(v: Verdict) -> dict[str, Any]:
 @single_blas_call
 def check_config(config: Config, *, at: float | None = None, nominal: bool = False, t: float = 0.0,
                  x=None) -> dict[str, Any]:
-    """Everything ``l1sym check`` reports for ``config`` (SPEC §6, §7), as a JSON-ready dict.
+    """Everything ``l1sym check`` reports for ``config`` (docs: json.rst, ``check``), as a JSON-ready dict.
 
     Parameters
     ----------

@@ -111,7 +111,7 @@ def loop_margins(loops: LinearLoops, *, exact_delay: bool = True, at: str = "ada
 
     Notes
     -----
-    For m = 1 the channel's margins are also the top-level entries (SPEC §6).
+    For m = 1 the channel's margins are also the top-level entries (docs: json.rst, ``margins``).
     """
     check_break(at)
     if at not in loops.discrete_breaks():
@@ -161,7 +161,7 @@ def verify_margins(loops: LinearLoops, margins: dict[str, Any], *, rel: float = 
 def margins_config(config, laws=("original", "dcgain"), *, verify: bool = False, at: float | None = None,
                    nominal: bool = False, t: float = 0.0, x=None, exact_delay: bool = True,
                    loop_break: str = "adaptive") -> dict[str, Any]:
-    """Margins of each law's loop for a config, as JSON-ready data (SPEC §6, §7 ``margins``).
+    """Margins of each law's loop for a config, as JSON-ready data (docs: json.rst, ``margins``).
 
     The loop is the Jacobian linearisation of the true plant at the operating point (default: the
     closed loop's equilibrium for r = 0 at t = 0); ``nominal`` analyses the design model alone.  A
