@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import Config, config_from_dict, law_names, load_config
+from .config import Config, as_laws, config_from_dict, law_names, load_config
 from .config.values import ConfigTypeError, as_number, as_vector, check_choice
 from .errors import ConfigError, DimensionError, StabilityError
 
@@ -119,14 +119,6 @@ def _unknown(kwargs: dict[str, Any], known: list[str]) -> None:
 
 def _law(law: Any) -> str | None:
     return None if law is None else check_choice(law, "law", law_names())
-
-
-def _laws(laws: Any, name: str = "laws") -> tuple[str, ...]:
-    if isinstance(laws, str):
-        laws = [laws]
-    if not isinstance(laws, (list, tuple)) or not laws:
-        raise ConfigTypeError(f"{name} must be a non-empty list of laws ({', '.join(law_names())}); got {laws!r}")
-    return tuple(check_choice(law, name, law_names()) for law in laws)
 
 
 def _flag(value: Any, name: str) -> bool:
@@ -418,7 +410,7 @@ class Design:
         from .analysis.check import check_config
         from .results import CheckReport
 
-        config = self.config if laws is None else self.config.replace(check={"laws": _laws(laws)})
+        config = self.config if laws is None else self.config.replace(check={"laws": as_laws(laws)})
         return CheckReport(check_config(config, **self._point(at, nominal, t, x)))
 
     def margins(self, laws=("original", "dcgain"), *, break_: str = "adaptive", verify: bool = False,
@@ -450,7 +442,7 @@ class Design:
         from .results import MarginsReport
 
         check_choice(break_, "break_", LOOP_BREAKS)
-        return MarginsReport(margins_config(self.config, _laws(laws), verify=_flag(verify, "verify"),
+        return MarginsReport(margins_config(self.config, as_laws(laws), verify=_flag(verify, "verify"),
                                             loop_break=break_, **self._point(at, nominal, t, x)))
 
     def loops(self, law: str | None = None, *, at: float | None = None, nominal: bool = False, t: float = 0.0,

@@ -517,7 +517,9 @@ def _api_agrees(work, files, message, api):
 def _api_cases():
     import control as ct
 
+    import l1sym
     from l1sym import CheckReport, Design, default_config
+    from l1sym.simulate.sweep import run_sweep
 
     A, B, C = [[0.0, 1.0], [0.0, -0.5]], [[0.0], [2.0]], [[1.0, 0.0]]
     G = ct.ss(A, B, C, 0)
@@ -570,7 +572,7 @@ def _api_cases():
         ("check a short state", method("check", x=[1.0]), r"x must have 2 entries"),
         ("margins at an unknown break", method("margins", break_="input"), r"break_ must be one of adaptive"),
         ("margins at the actuator of A_m", method("margins", break_="actuator"), r"needs the baseline's command"),
-        ("margins of no law", method("margins", laws=[]), r"laws must be a non-empty list"),
+        ("margins of no law", method("margins", laws=[]), r"laws must be a law or a non-empty list"),
         ("margins verify as text", method("margins", verify="yes"), r"verify must be True or False"),
         ("codegen into None", method("codegen", None), r"out_dir must be a directory path"),
         ("codegen an unknown target", lambda tmp: seed().codegen(tmp / "c", target="avr"), r"--target must be one"),
@@ -579,6 +581,35 @@ def _api_cases():
         ("a run into a number", lambda tmp: seed().simulate(t_final=0.1).to_json(3), r"path must be a file path"),
         ("a sweep of a number", method("sweep", 3), r"spec must be a SweepSpec, a dict of its keys or a path"),
         ("a loop of an unknown law", method("loop", "foo"), r"law must be one of"),
+        # the functions below Design
+        ("check_config at t of text", lambda tmp: l1sym.check_config(default_config(), t="a"),
+         r"t \(the operating point's time\) must be a number"),
+        ("check_config at a state of text", lambda tmp: l1sym.check_config(default_config(), x="ab"),
+         r"the operating state must be 2 finite numbers"),
+        ("check_config nominal as text", lambda tmp: l1sym.check_config(default_config(), nominal="x"),
+         r"nominal must be True or False"),
+        ("margins_config of a number of laws", lambda tmp: l1sym.margins_config(default_config(), 3),
+         r"laws must be a law or a non-empty list of laws"),
+        ("simulate_config an unknown override", lambda tmp: l1sym.simulate_config(default_config(), foo=1),
+         r"simulate_config got unknown overrides 'foo'"),
+        ("controller_from_config of text", lambda tmp: l1sym.controller_from_config("x"),
+         r"controller_from_config needs a l1sym Config"),
+        ("generate of text", lambda tmp: l1sym.generate("x", tmp / "g"), r"generate needs a Controller"),
+        ("generate_config into a number", lambda tmp: l1sym.generate_config(default_config(), 3),
+         r"out_dir must be a directory path"),
+        ("simulate of text", lambda tmp: l1sym.simulate("a", "b", "c"), r"simulate needs a Controller and a TruePlant"),
+        ("loads_config of a number", lambda tmp: l1sym.loads_config(3), r"loads_config needs the TOML text as a str"),
+        ("load_config of a number", lambda tmp: l1sym.load_config(3), r"load_config needs a file path"),
+        ("run_sweep of text", lambda tmp: run_sweep(default_config(), "x"), r"run_sweep needs a SweepSpec"),
+        ("transmission_zeros of text", lambda tmp: l1sym.transmission_zeros("a", [[1.0]], [[1.0]]),
+         r"A must be a matrix of real numbers"),
+        ("transmission_zeros of mismatched B", lambda tmp: l1sym.transmission_zeros(np.eye(2), np.ones((3, 1)),
+                                                                                  np.ones((1, 2))),
+         r"B must be \(2, m\) to match A"),
+        ("lowpass without m", lambda tmp: l1sym.lowpass(1.0, 1), r"lowpass needs m"),
+        ("Config.replace an unknown key", lambda tmp: default_config().replace(controller={"foo": 1}),
+         r"Config.replace: unknown key 'foo' in \[controller\]"),
+        ("allmargin of text", lambda tmp: l1sym.allmargin("x"), r"the loop must be a control.StateSpace"),
     ]
 
 
@@ -587,7 +618,7 @@ API_CASES = _api_cases()
 
 def test_the_api_catalogue_is_named_once():
     names = [c[0] for c in API_CASES]
-    assert len(names) >= 40 and len(set(names)) == len(names)
+    assert len(names) >= 60 and len(set(names)) == len(names)
 
 
 @pytest.mark.parametrize("what, call, message", API_CASES, ids=[c[0] for c in API_CASES])

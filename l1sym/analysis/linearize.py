@@ -160,11 +160,18 @@ def operating_point(plant: TruePlant, controller: Controller, *, t: float = 0.0,
         No equilibrium (a singular loop, e.g. a pure integrator without feedback), or Newton's method did
         not converge (the message gives the residual).
     """
+    from ..config.values import ConfigTypeError, as_number
     from ..simulate.loop import loop_function
 
     n, m = plant.n, plant.m
+    t = as_number(t, "t (the operating point's time)")
+    if not isinstance(nominal, (bool, np.bool_)):
+        raise ConfigTypeError(f"nominal must be True or False; got {nominal!r}")
     if x is not None:
-        x = np.asarray(x, dtype=float).reshape(-1)
+        try:
+            x = np.asarray(x, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ConfigTypeError(f"the operating state must be {n} finite numbers; got {x!r}") from None
         if x.size != n or not np.all(np.isfinite(x)):
             raise ConfigError(f"the operating state must be {n} finite numbers; got {x.tolist()}")
         q = controller.initial_state(x - plant.trim)

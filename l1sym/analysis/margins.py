@@ -172,9 +172,10 @@ def margins_config(config, laws=("original", "dcgain"), *, verify: bool = False,
     ``delay_margin_s`` (:func:`loop_margins`): the exact delay margin rebuilds the loop for every trial delay,
     seconds for a long delay line at a small Ts.
     """
-    from ..config import require_config
+    from ..config import as_laws, require_config
 
     require_config(config, "margins_config")
+    laws = as_laws(laws)
     from ..design.build import design_from_config
     from .check import _inside
 

@@ -39,15 +39,34 @@ ZERO_METHODS = ("pencil", "ab08nd")
 RANK_RTOL = 1e-10
 
 
+def _real_array(value, name: str) -> np.ndarray:
+    from ..config.values import ConfigTypeError
+
+    if value is None or isinstance(value, (str, bytes, dict)):
+        raise ConfigTypeError(f"{name} must be a matrix of real numbers; got {type(value).__name__} {value!r}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigTypeError(f"{name} must be a matrix of real numbers; got {value!r}") from None
+
+
+def _shaped(value, name: str, shape: tuple[int, int], want: str) -> np.ndarray:
+    arr = _real_array(value, name)
+    try:
+        return arr.reshape(shape)
+    except ValueError:
+        raise DimensionError(f"{name} must be {want}; got shape {arr.shape}") from None
+
+
 def _as_system(A, B, C, D=None):
-    A = np.atleast_2d(np.asarray(A, dtype=float))
+    A = np.atleast_2d(_real_array(A, "A"))
     n = A.shape[0]
     if A.shape != (n, n):
         raise DimensionError(f"A must be square; got {A.shape}")
-    B = np.asarray(B, dtype=float).reshape(n, -1) if n else np.atleast_2d(np.asarray(B, dtype=float))
-    C = np.asarray(C, dtype=float).reshape(-1, n) if n else np.atleast_2d(np.asarray(C, dtype=float))
+    B = _shaped(B, "B", (n, -1), f"({n}, m) to match A") if n else np.atleast_2d(_real_array(B, "B"))
+    C = _shaped(C, "C", (-1, n), f"(p, {n}) to match A") if n else np.atleast_2d(_real_array(C, "C"))
     m, p = B.shape[1], C.shape[0]
-    D = np.zeros((p, m)) if D is None else np.asarray(D, dtype=float).reshape(p, m)
+    D = np.zeros((p, m)) if D is None else _shaped(D, "D", (p, m), f"({p}, {m}) to match B and C")
     return A, B, C, D
 
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -252,8 +253,14 @@ def generate(controller: Controller, out_dir: str | Path, *, prefix: str = "l1",
     CompileError
         The generated code failed a strict compile or its target build (a bug: exit status 3).
     """
+    from ..config.values import ConfigTypeError
     from ..io.files import OutputError, Outputs
 
+    if not isinstance(controller, Controller):
+        raise ConfigTypeError(f"generate needs a Controller (from build_controller or controller_from_config); got "
+                              f"{type(controller).__name__}")
+    if not isinstance(out_dir, (str, os.PathLike)) or not str(out_dir) or "\0" in str(out_dir):
+        raise ConfigTypeError(f"out_dir must be a directory path; got {out_dir!r}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {str(out_dir)!r} exists and is not a directory")

@@ -16,7 +16,7 @@ from .values import check_choice
 __all__ = [
     "PlantConfig", "ControllerConfig", "UncertaintyConfig", "ReferenceConfig", "SimulationConfig", "CheckConfig",
     "UnmodelledConfig", "ScheduleConfig", "RequirementsConfig", "Config", "REFERENCE_SIGNALS", "INTEGRATORS",
-    "BACKENDS", "BASELINES", "law_names", "require_config", "NonlinearPlantConfig",
+    "BACKENDS", "BASELINES", "law_names", "as_laws", "require_config", "NonlinearPlantConfig",
 ]
 
 REFERENCE_SIGNALS = ("step", "ramp")
@@ -32,6 +32,18 @@ def law_names() -> tuple[str, ...]:
     """The laws of the registry (:data:`l1sym.design.laws.LAWS`)."""
     from ..design.laws import law_names as names
     return names()
+
+def as_laws(laws: Any, name: str = "laws") -> tuple[str, ...]:
+    """``laws`` as a tuple of registered law names: one name, or a non-empty list of them."""
+    from .values import ConfigTypeError
+
+    if isinstance(laws, str):
+        laws = [laws]
+    if not isinstance(laws, (list, tuple)) or not laws:
+        raise ConfigTypeError(f"{name} must be a law or a non-empty list of laws ({', '.join(law_names())}); got "
+                              f"{laws!r}")
+    return tuple(check_choice(law, name, law_names()) for law in laws)
+
 
 #: An uncertainty or amplitude: a number, a list of numbers, or expression string(s).
 Signal = Union[float, str, tuple]
@@ -264,9 +276,19 @@ class Config:
 
     def replace(self, **tables: dict[str, Any]) -> "Config":
         """A copy with some fields changed, e.g. ``replace(controller={"Ts": 2e-3})``."""
+        from .values import ConfigTypeError
+
         changes = {}
         for table, values in tables.items():
-            changes[table] = dataclasses.replace(getattr(self, table), **values)
+            current = getattr(self, table, None) if table != "name" else None
+            if not dataclasses.is_dataclass(current):
+                raise ConfigTypeError(f"Config.replace: {table!r} is not a table of this config")
+            known = [f.name for f in dataclasses.fields(current)]
+            unknown = [k for k in values if k not in known]
+            if unknown:
+                raise ConfigTypeError(f"Config.replace: unknown key {unknown[0]!r} in [{table}]; known keys: "
+                                      f"{', '.join(known)}")
+            changes[table] = dataclasses.replace(current, **values)
         return dataclasses.replace(self, **changes)
 
 

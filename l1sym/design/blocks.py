@@ -160,7 +160,8 @@ def lowpass(omega: float, orders, m: int | None = None) -> Block:
     """
     if isinstance(orders, (int, np.integer)):
         if m is None:
-            raise ValueError("lowpass needs m when orders is a single number")
+            from ..errors import DimensionError
+            raise DimensionError("lowpass needs m (the number of channels) when orders is a single number")
         orders = [int(orders)] * m
     orders = [int(k) for k in orders]
     blocks = []

@@ -27,6 +27,8 @@ from ..threads import single_blas_call
 __all__ = ["SimulationResult", "simulate", "simulate_config", "MAX_RESULT_BYTES", "result_bytes", "diverged_index",
            "check_run_size", "RESULT_ROWS", "run_record"]
 
+#: The ``[simulation]`` keys :func:`simulate_config` takes as overrides.
+SIMULATE_OVERRIDES = ("x0", "integrator", "substeps", "backend")
 #: The row arrays of a run, in the order ``l1sym simulate --json`` writes them (one row per kept sample).
 RESULT_ROWS = ("t", "y", "r", "u_a", "sigma_hat", "x", "u")
 
@@ -115,11 +117,11 @@ def _runner(loop, plan, backend: str, k: int, stats: dict):
 def _run_arguments(controller, plant, r, samples, x0, substeps, decimate, backend):
     """The checked arguments of :func:`simulate`: ``(k, reference, x0, substeps)``, ``reference(index)`` the
     (len, m) reference rows of the samples ``index`` (a slice or an index array)."""
-    n, m, Ts = plant.n, plant.m, controller.Ts
-    check_choice(backend, "simulation.backend", BACKENDS)
     if not isinstance(controller, Controller) or not isinstance(plant, TruePlant):
         raise ConfigTypeError(f"simulate needs a Controller and a TruePlant; got {type(controller).__name__} and "
                               f"{type(plant).__name__}")
+    n, m, Ts = plant.n, plant.m, controller.Ts
+    check_choice(backend, "simulation.backend", BACKENDS)
     if controller.model.n != n or controller.model.m != m:
         raise ConfigError(f"the controller is for n = {controller.model.n}, m = {controller.model.m}; the plant has "
                           f"n = {n}, m = {m}")
@@ -189,8 +191,8 @@ def simulate(controller: Controller, plant: TruePlant, r, *, samples: int | None
     -------
     SimulationResult
     """
-    n, m, Ts = plant.n, plant.m, controller.Ts
     k, reference, x0, substeps = _run_arguments(controller, plant, r, samples, x0, substeps, decimate, backend)
+    n, m, Ts = plant.n, plant.m, controller.Ts
     start = time.perf_counter()
     loop, plan = loop_function(plant, controller, integrator=integrator, substeps=substeps)
     stats: dict[str, Any] = {}
@@ -259,6 +261,10 @@ def simulate_config(config, law: str | None = None, *, decimate: int = 1, **over
     from ..config import require_config
 
     require_config(config, "simulate_config")
+    unknown = sorted(set(overrides) - set(SIMULATE_OVERRIDES))
+    if unknown:
+        raise ConfigTypeError(f"simulate_config got unknown overrides {', '.join(map(repr, unknown))}; the "
+                              f"[simulation] keys it takes are {', '.join(SIMULATE_OVERRIDES)}")
     from ..design.build import design_from_config
     from ..plant.signals import check_signals, reference_function
     from ..plant.true_plant import true_plant_from_config

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from ..config import Config
-from ..config.values import check_choice
+from ..config.values import ConfigTypeError, check_choice
 from ..errors import ConfigError
 from ..plant.sampling import default_substeps, delayed_zoh, integrator_step, sample_count
 from .closed_loop import diverged_index
@@ -288,7 +288,12 @@ def run_sweep(config: Config, spec: SweepSpec, *, executor: str = "process", wor
     jit : compile the batched loops to C (default: when a C compiler is on the PATH)
     connect_timeout : seconds to wait for the Dask scheduler before giving up
     """
+    from ..config import require_config
 
+    require_config(config, "run_sweep")
+    if not isinstance(spec, SweepSpec):
+        raise ConfigTypeError(f"run_sweep needs a SweepSpec (from load_sweep_spec or sweep_spec_from_dict); got "
+                              f"{type(spec).__name__}")
     check_choice(executor, "--executor", EXECUTORS)
     client = _dask_client(scheduler, connect_timeout) if executor == "dask" else None  # before any work
     try:

@@ -250,9 +250,10 @@ def controller_from_config(config, law: str | None = None, *, design: Design | N
     A config with a ``[schedule]`` gives a scheduled controller (its step takes p).  ``design`` is the
     config's design when the caller has it already (e.g. frozen at one p); by default it is built here.
     """
+    from ..config import require_config
     from ..design.build import design_from_config
 
-    c = config.controller
+    c = require_config(config, "controller_from_config").controller
     return build_controller(design_from_config(config) if design is None else design, law or c.law, c.Ts,
                             omega_matched=c.omega_matched, omega_unmatched=c.omega_unmatched, L_p=c.L_p,
                             filter_order=c.filter_order, baseline=c.baseline)
