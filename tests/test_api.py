@@ -222,3 +222,36 @@ def test_every_error_is_an_l1sym_error():
         with pytest.raises(L1symError) as info:
             call()
         assert isinstance(info.value, cls)
+
+
+JUNK = [None, "x", 3 + 2j, [], {}, object(), float("nan"), -1, True, [1.0, 2.0, 3.0], np.ones((2, 2))]
+
+
+@pytest.mark.parametrize("method, argument", [
+    ("simulate", "law"), ("simulate", "t_final"), ("simulate", "decimate"), ("simulate", "x0"),
+    ("simulate", "integrator"), ("simulate", "backend"),
+    ("check", "laws"), ("check", "at"), ("check", "nominal"), ("check", "t"), ("check", "x"),
+    ("margins", "laws"), ("margins", "break_"), ("margins", "verify"), ("margins", "x"),
+    ("codegen", "out_dir"), ("codegen", "prefix"), ("codegen", "real"), ("codegen", "form"), ("codegen", "target"),
+    ("loops", "law"), ("sweep", "spec"), ("with_law", "law"),
+])
+def test_junk_in_any_argument_is_an_l1sym_error_or_a_result(method, argument, tmp_path, monkeypatch):
+    """The adversary: every junk value in every argument either works or raises an L1symError -- never a bare
+    TypeError, ValueError, AttributeError or KeyError from inside."""
+    monkeypatch.chdir(tmp_path)
+    d = Design.from_config(seed_dict(simulation={"t_final": 0.3}))
+    for value in JUNK:
+        if method == "codegen":
+            kwargs = {"out_dir": tmp_path / "c", argument: value} if argument != "out_dir" else {"out_dir": value}
+            call = lambda: d.codegen(**kwargs)  # noqa: E731
+        elif argument in ("law", "laws", "spec", "out_dir") and method in ("simulate", "check", "margins", "loops",
+                                                                           "sweep", "with_law"):
+            call = lambda: getattr(d, method)(value)  # noqa: E731
+        else:
+            call = lambda: getattr(d, method)(**{argument: value})  # noqa: E731
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                call()
+        except L1symError:
+            pass
