@@ -10,7 +10,23 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["pyplot", "save_figure", "plot_runs", "plot_pole_zero", "plot_loops", "plot_sweep"]
+__all__ = ["pyplot", "save_figure", "plot_runs", "plot_pole_zero", "plot_loops", "plot_sweep", "plot_schedule",
+           "honest_range", "mark_divergence", "plot_distinct", "heatmap", "shared_range", "nyquist_window",
+           "disk_in_nyquist", "DIVERGED_LABEL", "IDENTICAL_RTOL"]
+
+#: Legend text of the divergence marker (tests find the marker by it).
+DIVERGED_LABEL = "diverged at t = "
+#: Two series whose difference is below this fraction of the panel's span are drawn as one (dashed, with markers,
+#: labelled "identical to ..."): a thinner line under a thicker one would be hidden at any resolution.
+IDENTICAL_RTOL = 2e-3
+#: ... and a series within this fraction of one drawn before for half its samples or more is dashed (labelled
+#: "dashed: on ... most of the time"), so the line under it stays visible where they part.
+OVERLAP_RTOL = 1e-2
+#: Runs whose peaks differ by more than this factor share a panel on a symlog axis (the small one stays visible).
+GROWTH_RATIO = 100.0
+#: Smallest y range a near-constant series is drawn on: this fraction of its magnitude (so 1e-3 dB on a 34 dB gain
+#: margin is drawn as the flat line it is, not as a trend on an offset axis).
+MIN_REL_SPAN = 0.05
 
 
 def pyplot():
@@ -21,18 +37,19 @@ def pyplot():
     return plt
 
 
-def save_figure(fig, path: str | Path, *, title: str = "", dpi: int = 110, outputs=None) -> Path:
+def save_figure(fig, path: str | Path, *, title: str = "", dpi: int = 110, outputs=None, rect=None) -> Path:
     """Title (as a suptitle), tight layout, save as PNG, close: every figure's ending.
 
     With ``outputs`` (an :class:`l1sym.io.files.Outputs`) the PNG goes to its temporary (renamed when the
-    command commits); otherwise it is written at once, all or nothing, its folder made if missing.
+    command commits); otherwise it is written at once, all or nothing, its folder made if missing.  ``rect``:
+    the part of the figure the panels fill (room for a figure legend).
     """
     from .files import Outputs
 
     plt = pyplot()
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=rect)
     path = Path(path)
     try:
         if outputs is not None:
@@ -47,6 +64,217 @@ def save_figure(fig, path: str | Path, *, title: str = "", dpi: int = 110, outpu
     return path
 
 
+# -- one style: the axis helpers every figure uses -------------------------------------------------------------------
+
+def honest_range(ax, values=None, *, axis: str = "y", min_span: float | None = None, rel_span: float = MIN_REL_SPAN):
+    """Plain tick labels (no offset, no ``1e-3`` multiplier hiding the magnitude) and a range of at least
+    ``min_span`` (default ``rel_span`` of the values' magnitude, or 1 around 0), centred on the data.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    values : the data shown on ``axis`` (default: every line's data on ``ax``)
+    axis : ``"y"`` or ``"x"``
+    min_span : smallest range drawn; a wider data range is drawn as matplotlib chooses
+
+    Returns
+    -------
+    (lo, hi) : the limits set (or kept)
+    """
+    ax.ticklabel_format(axis=axis, useOffset=False, style="plain")
+    if values is None:
+        values = [ln.get_ydata() if axis == "y" else ln.get_xdata() for ln in ax.get_lines()]
+        values = np.concatenate([np.asarray(v, dtype=float).ravel() for v in values]) if values else np.zeros(0)
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    get, set_ = (ax.get_ylim, ax.set_ylim) if axis == "y" else (ax.get_xlim, ax.set_xlim)
+    if v.size == 0:
+        return get()
+    lo, hi = float(v.min()), float(v.max())
+    centre = 0.5 * (lo + hi)
+    span = min_span if min_span is not None else (rel_span * abs(centre) if centre != 0 else 1.0)
+    if hi - lo >= span:
+        return get()
+    set_(centre - 0.5 * span, centre + 0.5 * span)
+    return get()
+
+
+def mark_divergence(ax, t_div: float, *, linthresh: float | None = None, unit: str = "s"):
+    """A diverging series: its axis made symmetric-log (linear within ``linthresh``, so the bounded runs keep
+    their shape) and the divergence time marked by a vertical line whose legend entry says when.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes (its lines drawn already)
+    t_div : the divergence time
+    linthresh : the linear range of the symlog axis (default: the 99th percentile of |data| before ``t_div``)
+    """
+    if linthresh is None:
+        data = [np.asarray(ln.get_ydata(), dtype=float)[np.asarray(ln.get_xdata(), dtype=float) < t_div]
+                for ln in ax.get_lines()]
+        data = np.abs(np.concatenate([d for d in data if d.size] or [np.ones(1)]))
+        data = data[np.isfinite(data) & (data > 0)]
+        linthresh = float(np.percentile(data, 99)) if data.size else 1.0
+    top = max((np.nanmax(np.abs(np.asarray(ln.get_ydata(), dtype=float)), initial=0.0) for ln in ax.get_lines()),
+              default=linthresh)
+    decades = np.log10(max(top, linthresh) / linthresh) if np.isfinite(top) else 1.0
+    ax.set_yscale("symlog", linthresh=linthresh, linscale=max(1.0, decades / 3))  # room for the bounded runs
+    ax.axvline(t_div, color="r", ls=":", lw=1.4, label=f"{DIVERGED_LABEL}{t_div:.3g} {unit}")
+    ax.text(0.01, 0.97, f"symlog axis: linear within ±{linthresh:.2g}", transform=ax.transAxes, fontsize=7,
+            va="top", ha="left", color="0.3")
+    return linthresh
+
+
+_STYLES = [("-", None), ("--", "o"), (":", "s"), ("-.", "^"), ("--", "v"), (":", "d")]
+
+
+def _match(drawn, key, v):
+    """The first series drawn before that ``v`` (sampled at ``key``) coincides with: (its label, the note), or
+    (None, "")."""
+    ok = np.isfinite(v)
+    for prev_label, pkey, pv, _ in drawn:
+        if pkey.shape != key.shape or not np.allclose(pkey, key) or not np.array_equal(np.isfinite(pv), ok):
+            continue
+        if not ok.any():
+            return prev_label, f"identical to {prev_label}"
+        a, b = v[ok], pv[ok]
+        span = max(np.ptp(a.real), np.ptp(a.imag), np.ptp(b.real), np.ptp(b.imag), np.max(np.abs(a)), 1e-300)
+        gaps = np.abs(a - b)
+        if gaps.max() <= IDENTICAL_RTOL * span:
+            return prev_label, (f"identical to {prev_label}" if gaps.max() <= 1e-9 * span else
+                                f"within {100 * gaps.max() / span:.2g} % of {prev_label}")
+        if np.median(gaps) <= OVERLAP_RTOL * span:  # on top of it half of the time or more
+            return prev_label, f"dashed: on {prev_label} most of the time"
+    return None, ""
+
+
+def plot_distinct(ax, x, y, *, label: str, color=None, lw: float = 1.3, along=None, **kwargs):
+    """Plot ``y(x)``; a series that coincides with one drawn before on ``ax`` (within :data:`IDENTICAL_RTOL`
+    of the panel's span everywhere, or within :data:`OVERLAP_RTOL` for half its samples) gets the next dash
+    style and sparse open markers and a label saying so ("identical to ...", "within 0.1 % of ...", "dashed:
+    on ... most of the time"), so that no line hides another.
+
+    ``along``: the curve's parameter (a Nyquist curve's frequencies), when the series are compared as points
+    (x, y) at equal parameter rather than as y at equal x.  Returns the Line2D."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    key, v = (x, y) if along is None else (np.asarray(along, dtype=float), x + 1j * y)
+    drawn = getattr(ax, "_l1sym_series", [])
+    same, note = _match(drawn, key, v)
+    if same is None:
+        line, = ax.plot(x, y, color=color, lw=lw, label=label, **kwargs)
+    else:
+        n_same = sum(1 for lab, _, _, of in drawn if lab == same or of == same)
+        ls, mk = _STYLES[min(n_same, len(_STYLES) - 1)]
+        kwargs = {k: w for k, w in kwargs.items() if k not in ("marker", "ls", "linestyle")}
+        every = max(1, x.size // 12)
+        line, = ax.plot(x, y, color=color, lw=lw + 0.4, ls=ls, marker=mk, ms=5, markevery=(n_same * every // 3, every),
+                        mfc="none", label=f"{label} ({note})", **kwargs)
+    drawn.append((label, key, v, same))
+    ax._l1sym_series = drawn
+    return line
+
+
+def shared_range(*arrays) -> tuple[float, float]:
+    """The (min, max) over the finite values of every array: one colour scale for the panels that compare
+    (widened around a constant)."""
+    v = np.concatenate([np.asarray(a, dtype=float).ravel() for a in arrays])
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return 0.0, 1.0
+    lo, hi = float(v.min()), float(v.max())
+    if lo == hi:
+        lo, hi = lo - 0.5 * abs(lo or 1.0), hi + 0.5 * abs(hi or 1.0)
+    return lo, hi
+
+
+def heatmap(ax, M, xticks: Sequence, yticks: Sequence, *, xlabel: str, ylabel: str, cbar_label: str,
+            vmin: float | None = None, vmax: float | None = None, centre: float | None = None, cmap: str = "viridis",
+            fmt: str = ".3g", missing: str = "diverged", colorbar: bool = True):
+    """A heat map of ``M`` (rows: ``yticks``, columns: ``xticks``) with each cell's value written in it, a colour
+    scale covering the data (or ``vmin``..``vmax`` shared with other panels), units in the axis labels.
+
+    ``centre`` makes a diverging scale around that value (e.g. 1 for a ratio; log-scaled when the range is
+    positive and spans more than a factor 3).  NaN cells are drawn grey with the text ``missing``.
+    Returns the AxesImage.
+    """
+    from matplotlib import colors
+
+    M = np.asarray(M, dtype=float)
+    lo, hi = shared_range(M)
+    vmin = lo if vmin is None else vmin
+    vmax = hi if vmax is None else vmax
+    if centre is not None and vmin < centre < vmax:
+        norm = (colors.LogNorm(vmin=vmin, vmax=vmax) if vmin > 0 and vmax / vmin > 3 else
+                colors.TwoSlopeNorm(vcenter=centre, vmin=vmin, vmax=vmax))
+        if isinstance(norm, colors.LogNorm):  # a log scale centred on ``centre``: symmetric in ratio
+            r = max(vmax / centre, centre / vmin)
+            norm = colors.LogNorm(vmin=centre / r, vmax=centre * r)
+    else:
+        norm = colors.Normalize(vmin=vmin, vmax=vmax)
+    cm = pyplot().get_cmap(cmap).with_extremes(bad="0.85")
+    im = ax.imshow(np.ma.masked_invalid(M), origin="lower", cmap=cm, norm=norm, aspect="auto", interpolation="nearest")
+    ax.set_xticks(range(len(xticks)), [str(v) for v in xticks])
+    ax.set_yticks(range(len(yticks)), [str(v) for v in yticks])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            v = M[i, j]
+            if np.isfinite(v):
+                shade = np.mean(cm(norm(v))[:3])
+                ax.text(j, i, format(v, fmt), ha="center", va="center", fontsize=8,
+                        color="white" if shade < 0.45 else "black")
+            else:
+                ax.text(j, i, missing, ha="center", va="center", fontsize=7, color="0.2")
+    if colorbar:
+        from matplotlib.ticker import FuncFormatter
+
+        cb = ax.figure.colorbar(im, ax=ax, shrink=0.9)
+        cb.set_label(cbar_label)
+        if isinstance(norm, colors.LogNorm):  # plain numbers (2, 5, 0.5), not 2 x 10^0
+            major = FuncFormatter(lambda v, _: f"{v:g}")
+            minor = FuncFormatter(lambda v, _: f"{v:g}" if round(v / 10 ** np.floor(np.log10(v))) in (2, 5) else "")
+            cb.ax.yaxis.set_major_formatter(major)
+            cb.ax.yaxis.set_minor_formatter(minor)
+    return im
+
+
+def disk_in_nyquist(alpha: float) -> tuple[complex, float] | None:
+    """Centre and radius, in the Nyquist plane, of the balanced disk margin ``alpha``'s critical disk: the
+    points ``-1/f`` for the gains ``f`` of the disk (``|1/(1 + L) - 1/2| = 1/alpha``); its diameter on the real
+    axis is ``[-(2 + alpha)/(2 - alpha), -(2 - alpha)/(2 + alpha)]``.  None for ``alpha >= 2`` (a half-plane)."""
+    if alpha is None or not 0 < alpha < 2:
+        return None
+    a, b = -(2 + alpha) / (2 - alpha), -(2 - alpha) / (2 + alpha)
+    return complex(0.5 * (a + b), 0.0), 0.5 * (b - a)
+
+
+def nyquist_window(ax, disks: Sequence[tuple[str, float | None, Any]] = (), *, half_width: float = 2.0):
+    """A Nyquist panel windowed around -1 (``half_width`` each way): the unit circle, the critical point, each
+    law's disk-margin disk (``(law, alpha, colour)``; its real-axis extent in the legend, as a disk near
+    alpha = 2 reaches far left), equal axes.  Curves leaving the window are clipped."""
+    t = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(np.cos(t), np.sin(t), color="0.4", ls=":", lw=0.9, label="unit circle")
+    ax.plot([-1], [0], "k+", ms=12, mew=2)
+    reach = half_width
+    for law, alpha, col in disks:
+        d = disk_in_nyquist(alpha)
+        if d is None:
+            continue
+        c, r = d
+        ax.fill(c.real + r * np.cos(t), r * np.sin(t), color=col, alpha=0.12, lw=0)
+        ax.plot(c.real + r * np.cos(t), r * np.sin(t), color=col, lw=0.9, ls="--",
+                label=f"{law}: disk margin α = {alpha:.3g}")
+        far, near = c.real - r, c.real + r
+        ax.lines[-1].set_label(f"{law}: disk margin α = {alpha:.3g} (disk on [{far:.3g}, {near:.3g}])")
+    ax.set_xlim(-1 - reach, -1 + reach)
+    ax.set_ylim(-reach, reach)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+    ax.grid(True, alpha=0.3)
+
+
 def _entry_names(sig: str, count: int, names: dict[str, Any] | None) -> list[str]:
     """Legend suffixes of a signal's entries: the plant's names when given, else ``[j]``."""
     if names is None:
@@ -59,21 +287,74 @@ def _entry_names(sig: str, count: int, names: dict[str, Any] | None) -> list[str
 
 
 def _axis_label(sig: str, names: dict[str, Any] | None) -> str:
-    """The y label of a signal's panel, with its unit when every entry shares one."""
-    base = {"y": "output y", "u_a": "adaptive signal u_a", "sigma_hat": "estimate sigma_hat", "x": "state x",
+    """The y label of a signal's panel, with its unit when every entry shares one (σ̂: its matched entries' unit,
+    the input's; the unmatched entries are coordinates along B_2)."""
+    base = {"y": "output y", "u_a": "adaptive signal u_a", "sigma_hat": "estimate σ̂", "x": "state x",
             "u": "plant input u"}[sig]
-    kinds = {"y": "outputs", "u_a": "inputs", "u": "inputs", "x": "states"}
-    if names is None or sig not in kinds:
+    kinds = {"y": "outputs", "u_a": "inputs", "u": "inputs", "x": "states", "sigma_hat": "inputs"}
+    if names is None:
         return base
     units = set(names["units"][kinds[sig]])
     entries = names["names"][kinds[sig]]
     head = f"{base.rsplit(' ', 1)[0]} {entries[0]}" if len(entries) == 1 and sig in ("y", "x") else base
+    if sig == "sigma_hat":
+        head = "estimate σ̂ (matched entries"
+        return f"{head} [{units.pop()}])" if len(units) == 1 and None not in units else f"{head})"
     return f"{head} [{units.pop()}]" if len(units) == 1 and None not in units else head
+
+
+def _shown_values(ax, xlim) -> np.ndarray:
+    shown = [np.asarray(ln.get_ydata(), dtype=float)[(np.asarray(ln.get_xdata()) >= xlim[0])
+                                                      & (np.asarray(ln.get_xdata()) <= xlim[1])]
+             for ln in ax.get_lines()]
+    shown = np.concatenate([v for v in shown if v.size] or [np.zeros(1)])
+    return shown[np.isfinite(shown)] if np.isfinite(shown).any() else np.zeros(1)
+
+
+def _runs_panel(ax, sig, runs, names, colors, diverged, xlim):
+    """One signal's panel of :func:`plot_runs`: every run's entries, coinciding lines made distinct, a
+    diverging run on a symlog axis with its divergence time marked, a near-constant panel on an honest range."""
+    if sig == "y":
+        first = runs[0][1]
+        for j in range(first.r.shape[1]):
+            ax.plot(first.t, first.r[:, j], "k--", lw=1, label="r" if j == 0 else None)
+    for k, (label, res) in enumerate(runs):
+        data = getattr(res, sig)
+        suffixes = _entry_names(sig, data.shape[1], names)
+        for j in range(data.shape[1]):
+            suffix = suffixes[j] if data.shape[1] > 1 else ""
+            col = colors[(k * max(1, data.shape[1]) + j) % len(colors)] if data.shape[1] > 1 else colors[k % len(colors)]
+            plot_distinct(ax, res.t, data[:, j], label=f"{label}{suffix}", color=col)
+    ax.set_ylabel(_axis_label(sig, names))
+    ax.grid(True, alpha=0.3)
+    lo_t, hi_t = xlim if xlim else (runs[0][1].t[0], runs[0][1].t[-1])
+    t_div = [t for t in diverged.values() if t is not None and lo_t <= t <= hi_t]
+    bounded = [getattr(res, sig)[(res.t >= lo_t) & (res.t <= hi_t)] for label, res in runs if diverged.get(label) is None]
+    peaks = [np.nanmax(np.abs(getattr(res, sig)[(res.t >= lo_t) & (res.t <= hi_t)]), initial=0.0) for _, res in runs]
+    spread = max(peaks) / min(peaks) if len(peaks) > 1 and min(peaks) > 0 else 1.0
+    if t_div:
+        ref = np.abs(np.concatenate([b.ravel() for b in bounded])) if bounded else np.zeros(0)
+        ref = ref[np.isfinite(ref)]
+        lin = float(np.max(ref)) * 1.2 if ref.size and np.max(ref) > 0 else None
+        mark_divergence(ax, min(t_div), linthresh=lin, unit=names["units"]["t"] if names else "s")
+    elif spread > GROWTH_RATIO:  # one run growing (not yet diverged) would flatten the others on a linear axis
+        lin = 1.2 * min(peaks)
+        ax.set_yscale("symlog", linthresh=lin, linscale=max(1.0, np.log10(spread) / 3))
+        ax.text(0.01, 0.97, f"symlog axis (runs differ {spread:.3g}x): linear within ±{lin:.2g}",
+                transform=ax.transAxes, fontsize=7, va="top", ha="left", color="0.3")
+    else:
+        if xlim:
+            shown = _shown_values(ax, xlim)
+            lo, hi = float(np.min(shown)), float(np.max(shown))
+            pad = 0.08 * (hi - lo) if hi > lo else 0.1 * max(1.0, abs(hi))
+            ax.set_ylim(lo - pad, hi + pad)
+        honest_range(ax, _shown_values(ax, xlim or (lo_t, hi_t)), min_span=None)
+    ax.legend(fontsize=8, loc="best")
 
 
 def plot_runs(runs: Sequence[tuple[str, Any]], path: str | Path, *, title: str = "",
               signals: Sequence[str] = ("y", "u_a", "sigma_hat"), xlim=None, outputs=None,
-              names: dict[str, Any] | None = None) -> Path:
+              names: dict[str, Any] | None = None, diverged: dict[str, float | None] | None = None) -> Path:
     """Plot several :class:`~l1sym.simulate.SimulationResult` runs, one panel per signal.
 
     Parameters
@@ -84,31 +365,24 @@ def plot_runs(runs: Sequence[tuple[str, Any]], path: str | Path, *, title: str =
         reference is drawn with ``y``.
     names : the plant's ``names`` and ``units`` record (:func:`l1sym.plant.nonlinear.plant_record`), for the
         labels; default ``[j]`` and no units.
+    diverged : {label: time} of the runs that diverged (default: each result's ``diverged_at_s``); a panel
+        holding one is drawn on a symlog axis with the time marked.
+
+    Notes
+    -----
+    A line identical to one drawn before it (within :data:`IDENTICAL_RTOL` of the panel) is dashed with markers
+    and labelled "identical to ..."; a near-constant panel keeps a range of :data:`MIN_REL_SPAN` of its value
+    with plain tick labels (no offset).
     """
     plt = pyplot()
+    div = {label: res.diverged_at_s for label, res in runs}
+    div.update(diverged or {})
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     fig, axes = plt.subplots(len(signals), 1, figsize=(8, 2.6 * len(signals)), sharex=True, squeeze=False)
     for ax, sig in zip(axes[:, 0], signals):
-        if sig == "y":
-            first = runs[0][1]
-            for j in range(first.r.shape[1]):
-                ax.plot(first.t, first.r[:, j], "k--", lw=1, label="r" if j == 0 else None)
-        for label, res in runs:
-            data = getattr(res, sig)
-            suffixes = _entry_names(sig, data.shape[1], names)
-            for j in range(data.shape[1]):
-                suffix = suffixes[j] if data.shape[1] > 1 else ""
-                ax.plot(res.t, data[:, j], lw=1.3, label=f"{label}{suffix}")
-        ax.set_ylabel(_axis_label(sig, names))
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
+        _runs_panel(ax, sig, runs, names, colors, div, xlim)
         if xlim:
             ax.set_xlim(*xlim)
-            shown = [ln.get_ydata()[(ln.get_xdata() >= xlim[0]) & (ln.get_xdata() <= xlim[1])]
-                     for ln in ax.get_lines()]
-            shown = np.concatenate([v for v in shown if v.size]) if shown else np.zeros(1)
-            lo, hi = float(np.min(shown)), float(np.max(shown))
-            pad = 0.08 * (hi - lo) if hi > lo else 0.1 * max(1.0, abs(hi))
-            ax.set_ylim(lo - pad, hi + pad)
     axes[-1, 0].set_xlabel(f"t [{names['units']['t'] if names else 's'}]")
     if title:
         axes[0, 0].set_title(title)
@@ -189,17 +463,18 @@ def plot_loops(loops: dict[str, Any], margins: dict[str, Any], path: str | Path,
     ax_ph = fig.add_subplot(2, 2, 3, sharex=ax_mag)
     ax_ny = fig.add_subplot(1, 2, 2)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, (law, lp) in enumerate(loops.items()):
+    chan = {law: channel_loop(lp, 0, at) for law, lp in loops.items()}
+    w = np.unique(np.concatenate([frequency_grid(loop) for loop in chan.values()]))  # one grid: coinciding
+    w = w[w > 0]                                                                      # curves are found
+    for k, (law, loop) in enumerate(chan.items()):
         col = colors[k % len(colors)]
-        loop = channel_loop(lp, 0, at)
-        w = frequency_grid(loop)
-        w = w[w > 0]
         L = freqresp(loop, w, fast=True)[:, 0, 0]
         ph = np.degrees(np.unwrap(np.angle(L)))
         m = margins.get(law, {})
         tag = "" if m.get("internally_stable") else " (closed loop UNSTABLE)"
-        ax_mag.semilogx(w, 20 * np.log10(np.abs(L)), color=col, label=f"{law}{tag}")
-        ax_ph.semilogx(w, ph, color=col)
+        plot_distinct(ax_mag, w, 20 * np.log10(np.abs(L)), color=col, label=f"{law}{tag}")
+        plot_distinct(ax_ph, w, ph, color=col, label=law)
+        ax_mag.set_xscale("log")
         for c in m.get("gain_crossovers") or []:
             ax_mag.plot(c["rad_s"], 0.0, "o", color=col, mfc="none", ms=9)
             ax_ph.plot(c["rad_s"], np.interp(c["rad_s"], w, ph), "o", color=col, mfc="none", ms=9)
@@ -207,7 +482,7 @@ def plot_loops(loops: dict[str, Any], margins: dict[str, Any], path: str | Path,
             v = freqresp(loop, [wc])[0, 0, 0]
             ax_mag.plot(wc, 20 * np.log10(abs(v)), "s", color=col, mfc="none", ms=9)
         full = np.concatenate([L, np.conj(L[::-1])])
-        ax_ny.plot(full.real, full.imag, color=col, lw=1.2, label=law)
+        plot_distinct(ax_ny, full.real, full.imag, label=law, color=col, lw=1.2, along=np.concatenate([w, -w[::-1]]))
         gm, pm = m.get("gain_margin"), m.get("phase_margin_deg")
         if m.get("internally_stable"):
             ax_ny.plot([], [], " ", label=f"  GM {gm:.3g}" if gm else "  GM inf")
@@ -221,57 +496,81 @@ def plot_loops(loops: dict[str, Any], margins: dict[str, Any], path: str | Path,
         ax.grid(True, which="both", alpha=0.3)
     ax_mag.set_ylabel("|L| [dB]"); ax_ph.set_ylabel("phase of L [deg]"); ax_ph.set_xlabel("omega [rad/s] (dotted: pi/Ts)")
     ax_mag.legend(fontsize=8, title="o gain crossover, [] phase crossover", title_fontsize=7)
-    t = np.linspace(0, 2 * np.pi, 400)
-    ax_ny.plot(np.cos(t), np.sin(t), "k:", lw=0.8)
-    ax_ny.plot([-1], [0], "k+", ms=12, mew=2)
-    ax_ny.set_xlim(-2.5, 1.5); ax_ny.set_ylim(-2.0, 2.0); ax_ny.set_aspect("equal")
-    ax_ny.set_xlabel("Re L"); ax_ny.set_ylabel("Im L"); ax_ny.set_title("Nyquist (whole unit circle), near -1")
-    ax_ny.grid(True, alpha=0.3); ax_ny.legend(fontsize=8, loc="lower right")
+    disks = [(law, (margins.get(law, {}).get("disk_margin") or {}).get("alpha"), colors[k % len(colors)])
+             for k, law in enumerate(loops) if margins.get(law, {}).get("internally_stable")]
+    nyquist_window(ax_ny, disks)
+    ax_ny.set_title("Nyquist around -1 (unit circle, disk-margin disks; curves clipped)", fontsize=10)
+    ax_ny.legend(fontsize=7, loc="lower right")
     return save_figure(fig, path, title=title, outputs=outputs)
 
 
-def plot_sweep(result, path: str | Path, *, title: str = "", outputs=None) -> Path:
-    """Histograms of the per-run metrics of a sweep, one colour per law (grid points pooled), and, for a
-    two-parameter grid, a heat map of the worst peak error per law."""
+#: Units of the sweepable design parameters (``design.<key>``), for axis labels.
+DESIGN_UNITS = {"Ts": "s", "omega_matched": "rad/s", "omega_unmatched": "rad/s", "omega": "rad/s"}
+
+
+def _design_label(key: str) -> str:
+    short = key.split(".", 1)[1] if "." in key else key
+    leaf = short.rsplit(".", 1)[-1]
+    return f"{short} [{DESIGN_UNITS[leaf]}]" if leaf in DESIGN_UNITS else short
+
+
+def plot_sweep(result, path: str | Path, *, title: str = "", outputs=None,
+               names: dict[str, Any] | None = None) -> Path:
+    """Histograms of the per-run metrics of a sweep, one colour per law (grid points pooled; diverged runs
+    counted in the legend), and, for a two-parameter grid, a heat map per law of the worst peak deviation, on one
+    colour scale shared by the laws, the value written in each cell ("diverged" where every run diverged).
+
+    ``names`` (the plant's names/units record) puts the output and input units on the metric axes.
+    """
     plt = pyplot()
     runs = result.runs
     laws = sorted({r["law"] for r in runs})
     design_keys = sorted({k for r in runs for k in r if k.startswith("design.")})
-    metrics = [("peak_deviation", "peak |y - y_M|"), ("iae_deviation", "IAE of y - y_M"),
-               ("final_error", "final |r - y|"), ("max_u_a", "max |u_a|")]
+    uy = uu = ""
+    if names is not None:
+        yu, iu = set(names["units"]["outputs"]), set(names["units"]["inputs"])
+        uy = f" [{yu.pop()}]" if len(yu) == 1 and None not in yu else ""
+        uu = f" [{iu.pop()}]" if len(iu) == 1 and None not in iu else ""
+    iae = f"IAE of y - y_M [{uy[2:-1]}·s]" if uy else "IAE of y - y_M [·s]"
+    metrics = [("peak_deviation", f"peak |y - y_M|{uy}"), ("iae_deviation", iae),
+               ("final_error", f"final |r - y|{uy}"), ("max_u_a", f"max |u_a|{uu}")]
     heat = len(design_keys) == 2
-    ncols = len(metrics) + (len(laws) if heat else 0)
-    fig, axes = plt.subplots(1, ncols, figsize=(3.6 * ncols, 3.4), squeeze=False)
-    for ax, (key, label) in zip(axes[0], metrics):
+    rows = 2 + (int(np.ceil(len(laws) / 2)) if heat else 0)
+    fig = plt.figure(figsize=(11, 3.3 * rows))
+    grid = fig.add_gridspec(rows, 2)
+    for n, (key, label) in enumerate(metrics):
+        ax = fig.add_subplot(grid[n // 2, n % 2])
         for law in laws:
-            v = np.array([r[key] for r in runs if r["law"] == law and not r["diverged"]], dtype=float)
+            sel = [r for r in runs if r["law"] == law]
+            v = np.array([r[key] for r in sel if not r["diverged"]], dtype=float)
             v = v[np.isfinite(v)]
+            ndiv = sum(bool(r["diverged"]) for r in sel)
             if v.size:
-                ax.hist(v, bins=40, alpha=0.55, label=f"{law} ({v.size})")
+                ax.hist(v, bins=40, alpha=0.55, label=f"{law} ({v.size} runs" + (f", {ndiv} diverged)" if ndiv else ")"))
         ax.set_xlabel(label)
-        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3), useOffset=False)
+        ax.set_ylabel("runs")
         ax.grid(True, alpha=0.3)
-    axes[0, 0].set_ylabel("runs")
-    axes[0, 0].legend(fontsize=7)
+        ax.legend(fontsize=7)
     if heat:
         k1, k2 = design_keys
         v1 = sorted({r[k1] for r in runs})
         v2 = sorted({r[k2] for r in runs})
-        for ax, law in zip(axes[0, len(metrics):], laws):
+        maps = {}
+        for law in laws:
             M = np.full((len(v1), len(v2)), np.nan)
             for r in runs:
                 if r["law"] == law and not r["diverged"]:
                     i, j = v1.index(r[k1]), v2.index(r[k2])
                     M[i, j] = np.nanmax([M[i, j], r["peak_deviation"]])
-            im = ax.imshow(M, origin="lower", aspect="auto")
-            ax.set_xticks(range(len(v2)), [f"{v:g}" for v in v2], fontsize=7)
-            ax.set_yticks(range(len(v1)), [f"{v:g}" for v in v1], fontsize=7)
-            ax.set_xlabel(k2.split(".", 1)[1]); ax.set_ylabel(k1.split(".", 1)[1])
-            ax.set_title(f"{law}: worst peak |y - y_M|", fontsize=9)
-            fig.colorbar(im, ax=ax)
+            maps[law] = M
+        lo, hi = shared_range(*maps.values())
+        for n, law in enumerate(laws):
+            ax = fig.add_subplot(grid[2 + n // 2, n % 2])
+            heatmap(ax, maps[law], [f"{v:g}" for v in v2], [f"{v:g}" for v in v1], xlabel=_design_label(k2),
+                    ylabel=_design_label(k1), cbar_label=f"worst peak |y - y_M|{uy}", vmin=lo, vmax=hi)
+            ax.set_title(f"{law}: worst peak |y - y_M| (scale shared by the laws)", fontsize=9)
     return save_figure(fig, path, title=title, dpi=100, outputs=outputs)
-
-
 
 
 def plot_schedule(check: dict[str, Any] | None, margins: dict[str, Any] | None, path: str | Path, *,
