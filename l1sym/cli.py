@@ -284,7 +284,9 @@ def cmd_sweep(args, out) -> int:
         with out.open(args.csv) as fh:
             write_csv(result.runs, fh)
     if args.plot:
-        plot_sweep(result, args.plot, title=f"{config.name}: {result.info['runs']} runs", outputs=out)
+        from .plant.nonlinear import plant_record
+        plot_sweep(result, args.plot, title=f"{config.name}: {result.info['runs']} runs", outputs=out,
+                   names=plant_record(config))
     print(format_sweep(config.name, result))
     return EXIT_OK
 
@@ -292,7 +294,9 @@ def cmd_sweep(args, out) -> int:
 def cmd_report(args, out) -> int:
     from .io.report import run_studies
 
-    run_studies(args.analysis, args.out, args.only or (), bench=args.bench)
+    def log(line):
+        print(line, flush=True)
+    run_studies(args.analysis, args.out, args.only or (), bench=args.bench, full=args.full, log=log)
     return EXIT_OK
 
 
@@ -424,7 +428,9 @@ def _add_report(sub) -> None:
     rep.add_argument("--analysis", default="analysis", help="directory of study scripts (default: analysis)")
     rep.add_argument("--out", default="reports", help="output directory (default: reports)")
     rep.add_argument("--only", nargs="*", metavar="STUDY", help="run only these studies (file stems)")
-    rep.add_argument("--bench", action="store_true", help="also run the benchmarks (analysis/bench/)")
+    rep.add_argument("--bench", action="store_true", help="also run the benchmarks (analysis/bench/; minutes)")
+    rep.add_argument("--full", action="store_true",
+                     help="the studies' long versions (finer grids, longer runs; default: each study within 60 s)")
     rep.set_defaults(func=cmd_report)
 
 

@@ -1,4 +1,5 @@
 """``l1sym report`` runs the studies; the simulate path stays light."""
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -35,3 +36,37 @@ def test_report_writes_section3(tmp_path):
     assert "Identical steady state of both laws: holds" in md
     for fig in ("fig3", "fig4", "fig5", "fig6_7", "fig8_9", "fig10"):
         assert (tmp_path / f"seed_{fig}.png").stat().st_size > 10_000
+
+
+def test_report_prints_progress_and_wrote_lines_as_it_goes_and_writes_the_index(tmp_path):
+    """Two tiny studies (written here): one progress line as each starts and one as it ends (with its time), a
+    'wrote' line per file, and reports/README.md with one line per study and its headline."""
+    studies = tmp_path / "analysis"
+    (studies / "bench").mkdir(parents=True)
+    for name, head in (("alpha", "A holds at 3 points."), ("beta", "B fails.")):
+        (studies / f"{name}.py").write_text(
+            f'"""Study {name}: a test."""\nfrom pathlib import Path\n\n\n'
+            "def run(out_dir, progress=True, full=False):\n"
+            f"    (Path(out_dir) / '{name}.png').write_bytes(b'png')\n"
+            f"    p = Path(out_dir) / '{name}.md'\n"
+            f"    p.write_text('# Study {name}' + (' (full)' if full else '') + '\\n\\n**Headline.** {head}\\n')\n"
+            "    return p\n")
+    (studies / "bench" / "bench_slow.py").write_text(
+        '"""A benchmark."""\n\ndef run(out_dir):\n    raise SystemExit("benchmarks must not run by default")\n')
+    out = tmp_path / "reports"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}   # this checkout's l1sym, run from elsewhere
+    proc = subprocess.run([sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", str(out)],
+                          cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0].startswith("[1/2] alpha: Study alpha: a test")
+    assert any(ln.startswith("[1/2] alpha: done in ") for ln in lines)
+    assert any(ln.startswith("[2/2] beta: done in ") for ln in lines)
+    assert lines.index(f"  wrote {out / 'alpha.png'}") < lines.index(next(ln for ln in lines if "[2/2] beta:" in ln))
+    assert lines[-1] == f"  wrote {out / 'README.md'}"
+    index = (out / "README.md").read_text()
+    assert "- [Study alpha](alpha.md) (" in index and "A holds at 3 points." in index and "B fails." in index
+    proc = subprocess.run([sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", str(out),
+                           "--only", "beta", "--full"], cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert proc.returncode == 0 and "# Study beta (full)" in (out / "beta.md").read_text()
+    assert "Study alpha" in (out / "README.md").read_text()   # the index keeps the reports already there
