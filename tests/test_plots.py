@@ -162,6 +162,7 @@ def test_markdown_table_escapes_bars_and_index_lists_headlines(tmp_path):
     assert "- [Study A](a.md) (3 s): A holds." in text
     assert "- [Benchmark B](bench_b.md): 1.2 s" in text
     assert text.index("## Studies") < text.index("## Benchmarks")
+    assert "- [Study A](a.md) (3 s): A holds." in write_index(tmp_path, {}).read_text()  # the time kept
 
 
 def test_a_growing_run_puts_the_panel_on_symlog_before_it_diverges(tmp_path, monkeypatch):
@@ -184,3 +185,19 @@ def test_coinciding_nyquist_curves_are_compared_along_frequency(ax):
     assert line.get_label() == "dcgain (within 0.0001 % of matched)" and line.get_linestyle() == "--"
     other = plots.plot_distinct(ax, 2 * L.real, 2 * L.imag, label="other", along=w)
     assert other.get_label() == "other" and other.get_linestyle() == "-"
+
+
+def test_schedule_margins_constant_to_1e3_db_are_drawn_flat(tmp_path, monkeypatch):
+    # the glider's dcgain GM is 34.3213 .. 34.3205 dB along Mach 4 .. 8 (reports/hypersonic.md)
+    pts = [{"p": p, "laws": {"original": {"realisable": False},
+                             "dcgain": {"realisable": True, "gain_margin_db": 34.3213 - 2e-4 * k,
+                                        "phase_margin_deg": 88.95, "delay_margin_s": 0.08075}}}
+           for k, p in enumerate((4.0, 5.0, 6.0, 7.0, 8.0))]
+    seen = []
+    monkeypatch.setattr(plots, "save_figure", lambda fig, path, **kw: seen.extend(fig.axes) or path)
+    plots.plot_schedule(None, {"schedule": {"variable": "p", "points": pts}}, tmp_path / "s.png")
+    gm = seen[0]
+    lo, hi = gm.get_ylim()
+    assert hi - lo >= plots.MIN_REL_SPAN * 34.3 * 0.999 and gm.yaxis.get_major_formatter().get_useOffset() is False
+    labels = [str(ln.get_label()) for ln in gm.get_lines()]
+    assert "original (none: not realisable or no margin)" in labels

@@ -118,7 +118,7 @@ def mark_divergence(ax, t_div: float, *, linthresh: float | None = None, unit: s
     top = max((np.nanmax(np.abs(np.asarray(ln.get_ydata(), dtype=float)), initial=0.0) for ln in ax.get_lines()),
               default=linthresh)
     decades = np.log10(max(top, linthresh) / linthresh) if np.isfinite(top) else 1.0
-    ax.set_yscale("symlog", linthresh=linthresh, linscale=max(1.0, decades / 3))  # room for the bounded runs
+    ax.set_yscale("symlog", linthresh=linthresh, linscale=max(1.5, decades / 2))  # room for the bounded runs
     ax.axvline(t_div, color="r", ls=":", lw=1.4, label=f"{DIVERGED_LABEL}{t_div:.3g} {unit}")
     ax.text(0.01, 0.97, f"symlog axis: linear within ±{linthresh:.2g}", transform=ax.transAxes, fontsize=7,
             va="top", ha="left", color="0.3")
@@ -138,7 +138,8 @@ def _match(drawn, key, v):
         if not ok.any():
             return prev_label, f"identical to {prev_label}"
         a, b = v[ok], pv[ok]
-        span = max(np.ptp(a.real), np.ptp(a.imag), np.ptp(b.real), np.ptp(b.imag), np.max(np.abs(a)), 1e-300)
+        # the smaller of the two series' own sizes: a growing series is never "on" a bounded one
+        span = max(min(max(np.ptp(c.real), np.ptp(c.imag), np.max(np.abs(c))) for c in (a, b)), 1e-300)
         gaps = np.abs(a - b)
         if gaps.max() <= IDENTICAL_RTOL * span:
             return prev_label, (f"identical to {prev_label}" if gaps.max() <= 1e-9 * span else
@@ -165,7 +166,7 @@ def plot_distinct(ax, x, y, *, label: str, color=None, lw: float = 1.3, along=No
     else:
         n_same = sum(1 for lab, _, _, of in drawn if lab == same or of == same)
         ls, mk = _STYLES[min(n_same, len(_STYLES) - 1)]
-        kwargs = {k: w for k, w in kwargs.items() if k not in ("marker", "ls", "linestyle")}
+        kwargs = {k: w for k, w in kwargs.items() if k not in ("marker", "ls", "linestyle", "ms", "markersize", "mfc")}
         every = max(1, x.size // 12)
         line, = ax.plot(x, y, color=color, lw=lw + 0.4, ls=ls, marker=mk, ms=5, markevery=(n_same * every // 3, every),
                         mfc="none", label=f"{label} ({note})", **kwargs)
@@ -339,9 +340,13 @@ def _runs_panel(ax, sig, runs, names, colors, diverged, xlim):
         mark_divergence(ax, min(t_div), linthresh=lin, unit=names["units"]["t"] if names else "s")
     elif spread > GROWTH_RATIO:  # one run growing (not yet diverged) would flatten the others on a linear axis
         lin = 1.2 * min(peaks)
-        ax.set_yscale("symlog", linthresh=lin, linscale=max(1.0, np.log10(spread) / 3))
+        ax.set_yscale("symlog", linthresh=lin, linscale=max(1.5, np.log10(spread) / 2))
         ax.text(0.01, 0.97, f"symlog axis (runs differ {spread:.3g}x): linear within ±{lin:.2g}",
                 transform=ax.transAxes, fontsize=7, va="top", ha="left", color="0.3")
+    if ax.get_yscale() == "symlog":  # the range of what is shown, not of the whole run
+        shown = _shown_values(ax, (lo_t, hi_t))
+        ax.set_ylim(min(float(shown.min()) * 1.5, -0.5 * ax.yaxis.get_transform().linthresh),
+                    max(float(shown.max()) * 1.5, 0.5 * ax.yaxis.get_transform().linthresh))
     else:
         if xlim:
             shown = _shown_values(ax, xlim)
@@ -577,7 +582,8 @@ def plot_schedule(check: dict[str, Any] | None, margins: dict[str, Any] | None, 
                   title: str = "", outputs=None) -> Path:
     """A scheduled design along its table nodes: from a check report the right-half-plane zeros of ``H1``
     and each law's closed-loop spectral radius; from a margins report each law's gain, phase, delay and
-    disk margins.  Every panel has p on x (the schedule's variable) and a plain (offset-free) y axis."""
+    disk margins.  Every panel has p on x (the schedule's variable) and a plain (offset-free) y axis on at least
+    :data:`MIN_REL_SPAN` of its values (a margin constant to 1e-3 dB is drawn flat)."""
     plt = pyplot()
     report = check if check is not None else margins
     sch = report["schedule"]
@@ -601,9 +607,11 @@ def plot_schedule(check: dict[str, Any] | None, margins: dict[str, Any] | None, 
     markers = "osd^v<>"
     for ax, (label, data) in zip(axes[:, 0], panels):
         for k, (name, values) in enumerate(data.items()):
-            ax.plot(p, np.asarray(values, dtype=float), marker=markers[k % len(markers)], ms=6 - k, lw=1.2, label=name)
+            v = np.asarray(values, dtype=float)
+            plot_distinct(ax, p, v, marker=markers[k % len(markers)], ms=6 - k, lw=1.2,
+                          label=name if np.isfinite(v).any() else f"{name} (none: not realisable or no margin)")
         ax.set_ylabel(label)
-        ax.ticklabel_format(axis="y", useOffset=False)
+        honest_range(ax)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="best")
     axes[-1, 0].set_xlabel(f"{sch['variable']} (table nodes)")

@@ -105,11 +105,18 @@ def headline(md_text: str) -> str:
 def write_index(out_dir: str | Path, timings: dict[str, float] | None = None) -> Path:
     """``README.md`` of ``out_dir``: one line per report found there (its title, headline, link), studies
     first, then the benchmarks' reports (``bench_*``, ``performance``, ``codegen``, ``targets``), each with the
-    time of its last run by this command when known."""
+    time of its last run by ``l1sym report`` when known (``timings``, else the previous index's)."""
     from .files import write_text_atomic
 
+    import re
+
     out_dir = Path(out_dir)
-    timings = timings or {}
+    index = out_dir / "README.md"
+    before = {}  # the times of the reports not rerun, from the index written last
+    if index.is_file():
+        for m in re.finditer(r"^- \[.*?\]\(([^)]+\.md)\) \((\d+) s\)", index.read_text(encoding="utf-8"), re.M):
+            before[m.group(1)] = float(m.group(2))
+    timings = {**before, **(timings or {})}
     reports = sorted(f for f in out_dir.glob("*.md") if f.name != "README.md")
     bench = {"performance", "codegen", "targets"}
     lines = ["# Reports", "",
