@@ -20,7 +20,7 @@ from l1sym import default_config, load_config, run_metrics, simulate_config
 from l1sym.analysis.linearize import linearize_config
 from l1sym.analysis.margins import channel_loop, margins_config
 from l1sym.io.files import write_text_atomic
-from l1sym.io.plots import plot_loops, pyplot
+from l1sym.io.plots import plot_loops, pyplot, save_figure
 from l1sym.io.report import machine_line, markdown_table
 
 HERE = Path(__file__).resolve().parent
@@ -99,14 +99,16 @@ def _python_control_rows(cfg, label):
     return rows
 
 
-def _sweep(base, progress):
-    """Margins and transient cost of both laws along three one-parameter sweeps."""
+def _sweep(base, progress, full=False):
+    """Margins and transient cost of both laws along three one-parameter sweeps.  The delay margin is the
+    frequency-domain PM / omega by default and the exact one (the loop rebuilt for each trial delay: ~35 s of
+    eigenvalues for the 17 points here) with ``full``."""
     jobs = ([("omega_unmatched", w) for w in OMEGAS] + [("omega_matched", w) for w in OMEGAS]
             + [("Ts", t) for t in SAMPLE_TIMES])
     out = {law: {key: [] for key in ("omega_unmatched", "omega_matched", "Ts")} for law in FULL}
     for key, value in tqdm(jobs, desc="margins sweep", disable=not progress, file=sys.stderr):
         cfg = base.replace(controller={key: value}, simulation={"t_final": 3.0})
-        rep = margins_config(cfg, FULL)["laws"]
+        rep = margins_config(cfg, FULL, exact_delay=full)["laws"]
         for law in FULL:
             res = simulate_config(cfg, law)
             met = run_metrics(res, t0=cfg.reference.t0, signal=cfg.reference.signal)
@@ -119,33 +121,50 @@ def _sweep(base, progress):
 
 
 def _tradeoff_plot(sweep, path):
+    """Delay and disk margin against the transient cost along each sweep: the law by marker and line style, the
+    swept value by the marker's colour (one colour bar per sweep; no point labels to overlap)."""
+    from matplotlib import colors as mcolors
+
     plt = pyplot()
-    fig, axes = plt.subplots(2, 3, figsize=(14, 8))
-    labels = {"omega_unmatched": "ω_unmatched (ω_matched = 40)", "omega_matched": "ω_matched (ω_unmatched = 40)",
-              "Ts": "Ts (ω = 40)"}
-    marks = {"original": "o-", "dcgain": "s--"}
-    for j, key in enumerate(labels):
-        for law in FULL:
-            pts = sweep[law][key]
-            x = [p["peak"] for p in pts]
-            for i, (metric, name) in enumerate((("dm", "delay margin [s]"), ("alpha", "disk margin α"))):
-                ax = axes[i, j]
-                ax.plot(x, [p[metric] for p in pts], marks[law], label=law)
-                for p in pts:
-                    txt = f"{p['value'] * 1e3:g} ms" if key == "Ts" else f"{p['value']:g}"
-                    ax.annotate(txt, (p["peak"], p[metric]), fontsize=7, xytext=(3, 3), textcoords="offset points")
-                ax.set_ylabel(name)
-                if key == "omega_matched":  # the peak spans a decade and more only along this sweep
-                    ax.set_xscale("log")
-                    ax.xaxis.set_minor_formatter(plt.NullFormatter())
-                ax.grid(True, which="both", alpha=0.3)
-        axes[0, j].set_title(labels[key])
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    labels = {"omega_unmatched": ("ω_unmatched (ω_matched = 40)", "ω_unmatched [rad/s]", 1.0),
+              "omega_matched": ("ω_matched (ω_unmatched = 40)", "ω_matched [rad/s]", 1.0),
+              "Ts": ("Ts (ω = 40)", "Ts [ms]", 1e3)}
+    styles = {"original": dict(marker="o", ls="-", ms=8), "dcgain": dict(marker="s", ls="--", ms=6)}
+    for j, (key, (title, cbar, scale)) in enumerate(labels.items()):
+        values = np.array([p["value"] for p in sweep[FULL[0]][key]]) * scale
+        norm = mcolors.LogNorm(vmin=values.min(), vmax=values.max())
+        for i, (metric, name) in enumerate((("dm", "delay margin [s]"), ("alpha", "disk margin α"))):
+            ax = axes[i, j]
+            for law in FULL:
+                pts = sweep[law][key]
+                x, y = [p["peak"] for p in pts], [p[metric] for p in pts]
+                st = styles[law]
+                ax.plot(x, y, color="0.45", ls=st["ls"], lw=1.0, label=f"{law} ({st['marker']})")
+                sc = ax.scatter(x, y, c=values, cmap="viridis", norm=norm, marker=st["marker"], s=st["ms"] ** 2,
+                                edgecolors="k", linewidths=0.6, zorder=3)
+            ax.set_ylabel(name)
+            ax.ticklabel_format(axis="y", useOffset=False)
+            if key == "omega_matched":  # the peak spans a decade and more only along this sweep
+                ax.set_xscale("log")
+                ax.xaxis.set_minor_formatter(plt.NullFormatter())
+            ax.grid(True, which="both", alpha=0.3)
+            cb = fig.colorbar(sc, ax=ax, label=cbar)
+            cb.set_ticks(values, labels=[f"{v:g}" for v in values])   # the swept values, as plain numbers
+            cb.minorticks_off()
+        axes[0, j].set_title(title)
         axes[1, j].set_xlabel("transient cost: peak |y| of the uncertainty transient")
-        axes[0, j].legend(fontsize=8)
-    fig.suptitle("Robustness against transient cost, original vs dcgain (seed case; labels: the swept value)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        axes[0, j].legend(fontsize=8, title="law (marker)", title_fontsize=8)
+    save_figure(fig, path, title="Robustness against transient cost, original vs dcgain (seed case; "
+                                 "marker colour: the swept value)")
+
+
+def _dm_gap(sweep, exact):
+    """Largest relative gap, over both laws, between the sweep's delay margin at the seed point (Ts = 1 ms,
+    omega = 40 on the Ts sweep) and the exact one of ``exact`` (the seed's margins report)."""
+    gaps = [abs(p["dm"] / exact[law]["delay_margin_s"] - 1) for law in FULL for p in sweep[law]["Ts"]
+            if p["value"] == 1e-3]
+    return max(gaps)
 
 
 def _sweep_table(sweep, key, fmt):
@@ -206,7 +225,7 @@ def _conclusions(sweep, r):
     ]
 
 
-def run(out_dir: Path, progress: bool = True) -> Path:
+def run(out_dir: Path, progress: bool = True, full: bool = False) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     seed = default_config()
@@ -223,7 +242,7 @@ def run(out_dir: Path, progress: bool = True) -> Path:
             laws = FULL if name.startswith("seed") else ("matched", "dcgain")
             plot_loops({law: linearize_config(cfg, law) for law in laws}, reps[name]["laws"], out_dir / file,
                        title=f"{name}: loop broken at the plant input")
-        sweep = _sweep(seed, progress)
+        sweep = _sweep(seed, progress, full)
         req_rows, req_reps = _requirements_at_actuator()
     _tradeoff_plot(sweep, out_dir / "margins_tradeoff.png")
 
@@ -238,6 +257,12 @@ def run(out_dir: Path, progress: bool = True) -> Path:
     nm = reps["nmp-gamma"]["laws"]
     md = [
         "# Loop margins: original vs inverse-DC-gain law", "",
+        f"**Headline.** On the seed case the dcgain law keeps the original's delay margin ({d['delay_margin_s']:.3g} "
+        f"vs {o['delay_margin_s']:.3g} s) with {20 * math.log10(o['gain_margin'] / d['gain_margin']):.3g} dB less "
+        f"gain margin; its uncertainty transient peaks higher at {sum(v > 1 for v, _ in ratios['peak'])} of "
+        f"{len(ratios['peak'])} sweep points; on the NMP plant the original law is "
+        f"{'internally stable' if nm['original']['internally_stable'] else 'internally unstable'}, the dcgain law "
+        f"{'stable' if nm['dcgain']['internally_stable'] else 'unstable'}.", "",
         "Paper Section II (Eq. 4 vs Eq. 17), on the Section III seed case and the non-minimum-phase plant of "
         "`reports/structure.md`. Generated by `analysis/margins_original_vs_dcgain.py` (`l1sym report`). The loop "
         "is broken at the plant input u_a with the baseline closed, sampled at Ts; every margin below was checked "
@@ -281,7 +306,12 @@ def run(out_dir: Path, progress: bool = True) -> Path:
         "## Trade-off: robustness against transient cost", "",
         "Three sweeps on the seed case (L_p = 0): ω_unmatched with ω_matched = 40 rad/s, ω_matched with "
         "ω_unmatched = 40 rad/s, and Ts with both at 40 rad/s. Transient cost from the simulator (3 s runs): the "
-        "peak |y| of the uncertainty transient (f acts from t = 0) and the 2 % settling time of u_a.", "",
+        "peak |y| of the uncertainty transient (f acts from t = 0) and the 2 % settling time of u_a. "
+        + ("Delay margins: exact (the loop rebuilt for each trial delay; `--full`)." if full else
+           f"Delay margins: the frequency-domain PM / ω (`l1sym report --full` or `python "
+           f"analysis/margins_original_vs_dcgain.py --full` computes the exact ones, ~35 s more); at the seed "
+           f"point (ω = 40, Ts = 1 ms) it differs from the exact margin of the table above by "
+           f"{_dm_gap(sweep, s0):.2g} relative."), "",
         "![trade-off](margins_tradeoff.png)", "",
         _sweep_table(sweep, "omega_unmatched", lambda v: f"{v:g}"),
         _sweep_table(sweep, "omega_matched", lambda v: f"{v:g}"),
@@ -317,4 +347,4 @@ def run(out_dir: Path, progress: bool = True) -> Path:
 
 
 if __name__ == "__main__":
-    print(run(HERE.parent / "reports"))
+    print(run(HERE.parent / "reports", full="--full" in sys.argv[1:]))
