@@ -174,7 +174,8 @@ def test_a_growing_run_puts_the_panel_on_symlog_before_it_diverges(tmp_path, mon
                     tmp_path / "g.png", signals=("y",))
     ax = seen[0]
     assert ax.get_yscale() == "symlog"
-    assert ax.yaxis.get_transform().linthresh == pytest.approx(1.2 * 0.01 * np.sin(1.5))
+    # linear up to the power of ten above the bounded run's peak (1.2 x 0.00997)
+    assert ax.yaxis.get_transform().linthresh == pytest.approx(0.1)
 
 
 def test_coinciding_nyquist_curves_are_compared_along_frequency(ax):
@@ -201,3 +202,15 @@ def test_schedule_margins_constant_to_1e3_db_are_drawn_flat(tmp_path, monkeypatc
     assert hi - lo >= plots.MIN_REL_SPAN * 34.3 * 0.999 and gm.yaxis.get_major_formatter().get_useOffset() is False
     labels = [str(ln.get_label()) for ln in gm.get_lines()]
     assert "original (none: not realisable or no margin)" in labels
+
+
+def test_overlap_rule_dashes_near_twins_only(ax):
+    t = np.linspace(0, 300, 3001)
+    fast = 0.6 * np.exp(-t / 10)
+    near = plots.plot_distinct(ax, t, fast * (1 + 0.05 * np.sin(t)), label="near")   # apart by < 5 % of its size
+    assert near.get_linestyle() == "-"   # the first drawn is always solid
+    twin = plots.plot_distinct(ax, t, fast * (1 + 0.06 * np.sin(t)), label="twin")
+    assert twin.get_linestyle() == "--" and "most of the time" in twin.get_label()
+    # a slower decay to the same end: on the others for most of 300 s, but 50 % of the span apart early on
+    slow = plots.plot_distinct(ax, t, 0.6 * np.exp(-t / 30), label="slow")
+    assert slow.get_linestyle() == "-" and slow.get_label() == "slow"

@@ -19,8 +19,8 @@ DIVERGED_LABEL = "diverged at t = "
 #: Two series whose difference is below this fraction of the panel's span are drawn as one (dashed, with markers,
 #: labelled "identical to ..."): a thinner line under a thicker one would be hidden at any resolution.
 IDENTICAL_RTOL = 2e-3
-#: ... and a series within this fraction of one drawn before for half its samples or more is dashed (labelled
-#: "dashed: on ... most of the time"), so the line under it stays visible where they part.
+#: ... and a series within this fraction of one drawn before for half its samples or more (and within ten times
+#: it everywhere) is dashed (labelled "dashed: on ... most of the time"), so the line under it stays visible.
 OVERLAP_RTOL = 1e-2
 #: Runs whose peaks differ by more than this factor share a panel on a symlog axis (the small one stays visible).
 GROWTH_RATIO = 100.0
@@ -115,6 +115,7 @@ def mark_divergence(ax, t_div: float, *, linthresh: float | None = None, unit: s
         data = np.abs(np.concatenate([d for d in data if d.size] or [np.ones(1)]))
         data = data[np.isfinite(data) & (data > 0)]
         linthresh = float(np.percentile(data, 99)) if data.size else 1.0
+    linthresh = float(10 ** np.ceil(np.log10(linthresh)))  # a power of ten: clean ticks 0, ±linthresh, ...
     top = max((np.nanmax(np.abs(np.asarray(ln.get_ydata(), dtype=float)), initial=0.0) for ln in ax.get_lines()),
               default=linthresh)
     decades = np.log10(max(top, linthresh) / linthresh) if np.isfinite(top) else 1.0
@@ -144,7 +145,8 @@ def _match(drawn, key, v):
         if gaps.max() <= IDENTICAL_RTOL * span:
             return prev_label, (f"identical to {prev_label}" if gaps.max() <= 1e-9 * span else
                                 f"within {100 * gaps.max() / span:.2g} % of {prev_label}")
-        if np.median(gaps) <= OVERLAP_RTOL * span:  # on top of it half of the time or more
+        if np.median(gaps) <= OVERLAP_RTOL * span and gaps.max() <= 10 * OVERLAP_RTOL * span:  # on top of it
+            # half of the time or more, never far from it
             return prev_label, f"dashed: on {prev_label} most of the time"
     return None, ""
 
@@ -339,7 +341,7 @@ def _runs_panel(ax, sig, runs, names, colors, diverged, xlim):
         lin = float(np.max(ref)) * 1.2 if ref.size and np.max(ref) > 0 else None
         mark_divergence(ax, min(t_div), linthresh=lin, unit=names["units"]["t"] if names else "s")
     elif spread > GROWTH_RATIO:  # one run growing (not yet diverged) would flatten the others on a linear axis
-        lin = 1.2 * min(peaks)
+        lin = float(10 ** np.ceil(np.log10(1.2 * min(peaks))))  # a power of ten: clean ticks
         ax.set_yscale("symlog", linthresh=lin, linscale=max(1.5, np.log10(spread) / 2))
         ax.text(0.01, 0.97, f"symlog axis (runs differ {spread:.3g}x): linear within ±{lin:.2g}",
                 transform=ax.transAxes, fontsize=7, va="top", ha="left", color="0.3")
