@@ -214,3 +214,16 @@ def test_overlap_rule_dashes_near_twins_only(ax):
     # a slower decay to the same end: on the others for most of 300 s, but 50 % of the span apart early on
     slow = plots.plot_distinct(ax, t, 0.6 * np.exp(-t / 30), label="slow")
     assert slow.get_linestyle() == "-" and slow.get_label() == "slow"
+
+
+def test_a_diverging_run_that_does_not_dominate_its_panel_keeps_the_linear_axis(tmp_path, monkeypatch):
+    # wing_rock_engage_08: the baseline alone is drawn until |phi| > 1.6 rad (twice the others' peak), its u_a is 0
+    t = np.linspace(0, 150, 1501)
+    seen = []
+    monkeypatch.setattr(plots, "save_figure", lambda fig, path, **kw: seen.extend(fig.axes) or path)
+    cut = _result(t, np.where(t < 22, 0.8 + 0.036 * t, np.nan), law="none", diverged_at=30.0)
+    plots.plot_runs([("dcgain", _result(t, 0.8 * np.exp(-t / 20))), ("baseline alone", cut)], tmp_path / "w.png",
+                    signals=("y",))
+    ax = seen[0]
+    assert ax.get_yscale() == "linear"
+    assert [ln for ln in ax.get_lines() if str(ln.get_label()).startswith(plots.DIVERGED_LABEL)]

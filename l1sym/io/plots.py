@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["pyplot", "save_figure", "plot_runs", "plot_pole_zero", "plot_loops", "plot_sweep", "plot_schedule",
-           "honest_range", "mark_divergence", "plot_distinct", "heatmap", "shared_range", "nyquist_window",
+           "honest_range", "mark_divergence", "divergence_line", "plot_distinct", "heatmap", "shared_range", "nyquist_window",
            "disk_in_nyquist", "DIVERGED_LABEL", "IDENTICAL_RTOL"]
 
 #: Legend text of the divergence marker (tests find the marker by it).
@@ -24,6 +24,9 @@ IDENTICAL_RTOL = 2e-3
 OVERLAP_RTOL = 1e-2
 #: Runs whose peaks differ by more than this factor share a panel on a symlog axis (the small one stays visible).
 GROWTH_RATIO = 100.0
+#: A diverging run whose panel peak is more than this times the bounded runs' puts the panel on symlog (else the
+#: divergence time is marked on the linear axis).
+DOMINATES = 10.0
 #: Smallest y range a near-constant series is drawn on: this fraction of its magnitude (so 1e-3 dB on a 34 dB gain
 #: margin is drawn as the flat line it is, not as a trend on an offset axis).
 MIN_REL_SPAN = 0.05
@@ -120,10 +123,16 @@ def mark_divergence(ax, t_div: float, *, linthresh: float | None = None, unit: s
               default=linthresh)
     decades = np.log10(max(top, linthresh) / linthresh) if np.isfinite(top) else 1.0
     ax.set_yscale("symlog", linthresh=linthresh, linscale=max(1.5, decades / 2))  # room for the bounded runs
-    ax.axvline(t_div, color="r", ls=":", lw=1.4, label=f"{DIVERGED_LABEL}{t_div:.3g} {unit}")
+    divergence_line(ax, t_div, unit=unit)
     ax.text(0.01, 0.97, f"symlog axis: linear within ±{linthresh:.2g}", transform=ax.transAxes, fontsize=7,
             va="top", ha="left", color="0.3")
     return linthresh
+
+
+def divergence_line(ax, t_div: float, *, unit: str = "s"):
+    """The divergence time as a dotted red vertical line, its legend entry saying when (the axis left as it is:
+    for a panel the diverging run does not dominate)."""
+    return ax.axvline(t_div, color="r", ls=":", lw=1.4, label=f"{DIVERGED_LABEL}{t_div:.3g} {unit}")
 
 
 _STYLES = [("-", None), ("--", "o"), (":", "s"), ("-.", "^"), ("--", "v"), (":", "d")]
@@ -335,11 +344,14 @@ def _runs_panel(ax, sig, runs, names, colors, diverged, xlim):
     bounded = [getattr(res, sig)[(res.t >= lo_t) & (res.t <= hi_t)] for label, res in runs if diverged.get(label) is None]
     peaks = [np.nanmax(np.abs(getattr(res, sig)[(res.t >= lo_t) & (res.t <= hi_t)]), initial=0.0) for _, res in runs]
     spread = max(peaks) / min(peaks) if len(peaks) > 1 and min(peaks) > 0 else 1.0
-    if t_div:
-        ref = np.abs(np.concatenate([b.ravel() for b in bounded])) if bounded else np.zeros(0)
-        ref = ref[np.isfinite(ref)]
-        lin = float(np.max(ref)) * 1.2 if ref.size and np.max(ref) > 0 else None
-        mark_divergence(ax, min(t_div), linthresh=lin, unit=names["units"]["t"] if names else "s")
+    unit = names["units"]["t"] if names else "s"
+    ref = np.abs(np.concatenate([b.ravel() for b in bounded])) if bounded else np.zeros(0)
+    ref = ref[np.isfinite(ref)]
+    bound = float(np.max(ref)) if ref.size else 0.0
+    if t_div and max(peaks) > DOMINATES * bound:  # the diverging run would flatten the others: symlog
+        mark_divergence(ax, min(t_div), linthresh=1.2 * bound if bound > 0 else None, unit=unit)
+    elif t_div:
+        divergence_line(ax, min(t_div), unit=unit)
     elif spread > GROWTH_RATIO:  # one run growing (not yet diverged) would flatten the others on a linear axis
         lin = float(10 ** np.ceil(np.log10(1.2 * min(peaks))))  # a power of ten: clean ticks
         ax.set_yscale("symlog", linthresh=lin, linscale=max(1.5, np.log10(spread) / 2))
