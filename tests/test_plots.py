@@ -223,7 +223,9 @@ def test_a_diverging_run_that_does_not_dominate_its_panel_keeps_the_linear_axis(
     monkeypatch.setattr(plots, "save_figure", lambda fig, path, **kw: seen.extend(fig.axes) or path)
     cut = _result(t, np.where(t < 22, 0.8 + 0.036 * t, np.nan), law="none", diverged_at=30.0)
     plots.plot_runs([("dcgain", _result(t, 0.8 * np.exp(-t / 20))), ("baseline alone", cut)], tmp_path / "w.png",
-                    signals=("y",))
+                    signals=("y", "u_a"), xlim=(0.0, 150.0))
     ax = seen[0]
     assert ax.get_yscale() == "linear"
     assert [ln for ln in ax.get_lines() if str(ln.get_label()).startswith(plots.DIVERGED_LABEL)]
+    # u_a = -y here (-1.6 .. 0): the marker's axes-fraction y data (0 .. 1) is not taken for data
+    assert seen[1].get_yscale() == "linear" and seen[1].get_ylim()[1] < 0.2

@@ -86,7 +86,7 @@ def honest_range(ax, values=None, *, axis: str = "y", min_span: float | None = N
     """
     ax.ticklabel_format(axis=axis, useOffset=False, style="plain")
     if values is None:
-        values = [ln.get_ydata() if axis == "y" else ln.get_xdata() for ln in ax.get_lines()]
+        values = [ln.get_ydata() if axis == "y" else ln.get_xdata() for ln in _data_lines(ax)]
         values = np.concatenate([np.asarray(v, dtype=float).ravel() for v in values]) if values else np.zeros(0)
     v = np.asarray(values, dtype=float).ravel()
     v = v[np.isfinite(v)]
@@ -310,15 +310,20 @@ def _axis_label(sig: str, names: dict[str, Any] | None) -> str:
     entries = names["names"][kinds[sig]]
     head = f"{base.rsplit(' ', 1)[0]} {entries[0]}" if len(entries) == 1 and sig in ("y", "x") else base
     if sig == "sigma_hat":
-        head = "estimate σ̂ (matched entries"
-        return f"{head} [{units.pop()}])" if len(units) == 1 and None not in units else f"{head})"
+        return (f"estimate σ̂ (matched entries [{units.pop()}])" if len(units) == 1 and None not in units
+                else "estimate σ̂")
     return f"{head} [{units.pop()}]" if len(units) == 1 and None not in units else head
+
+
+def _data_lines(ax) -> list:
+    """The lines of ``ax`` drawn in data coordinates (not axvline/axhline markers)."""
+    return [ln for ln in ax.get_lines() if ln.get_transform() == ax.transData]
 
 
 def _shown_values(ax, xlim) -> np.ndarray:
     shown = [np.asarray(ln.get_ydata(), dtype=float)[(np.asarray(ln.get_xdata()) >= xlim[0])
                                                       & (np.asarray(ln.get_xdata()) <= xlim[1])]
-             for ln in ax.get_lines()]
+             for ln in _data_lines(ax)]
     shown = np.concatenate([v for v in shown if v.size] or [np.zeros(1)])
     return shown[np.isfinite(shown)] if np.isfinite(shown).any() else np.zeros(1)
 
@@ -501,7 +506,8 @@ def plot_loops(loops: dict[str, Any], margins: dict[str, Any], path: str | Path,
             v = freqresp(loop, [wc])[0, 0, 0]
             ax_mag.plot(wc, 20 * np.log10(abs(v)), "s", color=col, mfc="none", ms=9)
         full = np.concatenate([L, np.conj(L[::-1])])
-        plot_distinct(ax_ny, full.real, full.imag, label=law, color=col, lw=1.2, along=np.concatenate([w, -w[::-1]]))
+        plot_distinct(ax_ny, full.real, full.imag, label=law, color=col, lw=1.2 + 0.8 * (k == 0),  # curves meet
+                      ls=("-", "--", ":", "-.")[k % 4], along=np.concatenate([w, -w[::-1]]))     # near -1: styles
         gm, pm = m.get("gain_margin"), m.get("phase_margin_deg")
         if m.get("internally_stable"):
             ax_ny.plot([], [], " ", label=f"  GM {gm:.3g}" if gm else "  GM inf")
