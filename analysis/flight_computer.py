@@ -27,7 +27,7 @@ from l1sym.analysis.linearize import linearize_config
 from l1sym.analysis.margins import LOOP_BREAKS, loop_margins, verify_margins
 from l1sym.analysis.requirements import attach_requirements, requirement_row
 from l1sym.io.files import write_text_atomic
-from l1sym.io.plots import pyplot
+from l1sym.io.plots import plot_distinct, pyplot, save_figure
 from l1sym.io.report import machine_line, markdown_table
 
 HERE = Path(__file__).resolve().parent
@@ -104,8 +104,8 @@ def _baselines_plot(configs, runs, path):
     for j, name in enumerate(names):
         for b, style in (("continuous", "-"), ("digital", "--")):
             r = runs[name][b]
-            axes[0, j].plot(r.t, r.y[:, 0], style, lw=1.3, label=f"{b} baseline")
-            axes[1, j].plot(r.t, r.u[:, 0], style, lw=1.3, label=f"{b} baseline")
+            plot_distinct(axes[0, j], r.t, r.y[:, 0], ls=style, lw=1.3, label=b)
+            plot_distinct(axes[1, j], r.t, r.u[:, 0], ls=style, lw=1.3, label=b)
         r = runs[name]["continuous"]
         d = runs[name]["digital"]
         axes[0, j].plot(r.t, r.r[:, 0], "k:", lw=0.8, label="r")
@@ -118,11 +118,8 @@ def _baselines_plot(configs, runs, path):
         axes[2, j].set_xlabel("t [s]")
         for ax in axes[:, j]:
             ax.grid(True, alpha=0.3)
-        axes[0, j].legend(fontsize=8)
-    fig.suptitle("The paper's continuous baseline against the baseline in the flight computer's step")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        axes[0, j].legend(fontsize=7, loc="lower right", title="baseline", title_fontsize=7)
+    save_figure(fig, path, title="The paper's continuous baseline against the baseline in the flight computer's step")
 
 
 def _rate_plot(rate, path):
@@ -135,17 +132,15 @@ def _rate_plot(rate, path):
         axes[0].loglog(Ts * 1e3, dy[-1] * Ts / Ts[-1], "k:", lw=0.8)
         axes[1].loglog(Ts * 1e3, sig, "s-", label=name)
         axes[1].loglog(Ts * 1e3, sig[-1] * Ts / Ts[-1], "k:", lw=0.8)
-    axes[0].set_ylabel("max |y_digital - y_continuous| (seed: y; short period: alpha, rad)")
+    axes[0].set_ylabel("max |y_digital − y_continuous|\n(seed: y, no unit; short period: α [rad])")
     axes[0].set_title("the two baselines' runs (dotted: slope 1)")
-    axes[1].set_ylabel("max |sigma_hat_1| with f = 0, digital baseline")
+    axes[1].set_ylabel("max |σ̂1| with f = 0, digital baseline\n(seed: no unit; short period: [rad])")
     axes[1].set_title("what the predictor on A_m sees as uncertainty (dotted: slope 1)")
     for ax in axes:
         ax.set_xlabel("Ts [ms]")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # -- margins at the three breaks ----------------------------------------------------------------------------------------
@@ -243,7 +238,7 @@ def _slope(pts, i):
     return math.log2(pts[-2][i] / pts[-1][i])
 
 
-def run(out_dir: Path) -> Path:
+def run(out_dir: Path, progress: bool = True, full: bool = False) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()

@@ -29,7 +29,8 @@ from l1sym.config import config_from_dict
 from l1sym.step.builder import controller_from_config
 from l1sym.analysis.margins import margins_config
 from l1sym.io.files import write_text_atomic
-from l1sym.io.plots import plot_runs, pyplot
+from l1sym.io.plots import honest_range, plot_distinct, plot_runs, pyplot, save_figure
+from l1sym.plant.nonlinear import plant_record
 from l1sym.io.report import machine_line, markdown_table
 from l1sym.design.schedule import frozen_config
 from l1sym.plant.signals import p_samples
@@ -40,6 +41,8 @@ MASS, S, CBAR, IYY, A_SOUND = 1300.0, 3.3, 3.6, 5000.0, 300.0
 MACH_NODES = [4.0, 5.0, 6.0, 7.0, 8.0]
 T_FINAL = 40.0
 POLES = [[-4.0, 3.0], [-4.0, -3.0], -2.0]
+NAMES = {"state_names": ["alpha", "q", "theta"], "input_names": ["delta_e"], "output_names": ["gamma"],
+         "units": {"alpha": "rad", "q": "rad/s", "theta": "rad", "delta_e": "rad", "gamma": "rad"}}
 
 
 def altitude(mach: float) -> float:
@@ -77,7 +80,7 @@ def glider_dict(**tables) -> dict:
     tab = [plant(m) for m in MACH_NODES]
     d = {
         "name": "glider-descent",
-        "plant": {"A_p": A8, "B_1": B8, "C": [[-1.0, 0.0, 1.0]], "baseline_poles": POLES},
+        "plant": {"A_p": A8, "B_1": B8, "C": [[-1.0, 0.0, 1.0]], "baseline_poles": POLES, **NAMES},
         "controller": {"law": "dcgain", "Ts": 1e-3, "omega_matched": 20.0, "omega_unmatched": 20.0},
         "uncertainty": {"f1": 0.01, "f2": [0.001, 0.0], "input_gain": 1.0, "input_delay": 0.0},
         "reference": {"signal": "step", "t0": 2.0, "amplitude": 0.02},
@@ -158,21 +161,22 @@ def _frozen_plot(rows, path):
     plt = pyplot()
     t = [r["t"] for r in rows]
     fig, axes = plt.subplots(2, 3, figsize=(13, 6.5))
-    panels = [("nmp_zero", "RHP zero of gamma/delta_e [rad/s]"), ("qbar_kPa", "dynamic pressure [kPa]"),
-              ("dc_dm_ms", "dcgain delay margin [ms]"), ("dc_gm_db", "dcgain gain margin [dB]"),
+    panels = [("nmp_zero", "RHP zero of γ/δ_e [rad/s]"), ("qbar_kPa", "dynamic pressure [kPa]"),
+              ("dc_dm_ms", "delay margin [ms]"), ("dc_gm_db", "dcgain gain margin [dB]"),
               ("dc_pm", "dcgain phase margin [deg]"), ("kmax", "dcgain L1-norm K_max")]
     for ax, (key, label) in zip(axes.flat, panels):
-        ax.plot(t, [r[key] for r in rows], "o-")
+        plot_distinct(ax, t, [r[key] for r in rows], label="dcgain", marker="o")
         if key == "dc_dm_ms":
-            ax.plot(t, [r["m_dm_ms"] for r in rows], "s--", label="matched")
+            plot_distinct(ax, t, [r["m_dm_ms"] for r in rows], label="matched", marker="s")
             ax.legend(fontsize=8)
+        honest_range(ax)
+        v = np.array([r[key] for r in rows], dtype=float)
+        ax.set_title(f"range {np.nanmin(v):.5g} .. {np.nanmax(v):.5g}", fontsize=8)
         ax.set_ylabel(label, fontsize=9)
         ax.set_xlabel("t [s] (Mach 8 -> 4)")
         ax.grid(True, alpha=0.3)
-    fig.suptitle("Frozen-time analysis along the descent (original: internally unstable at every point)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, title="Frozen-time analysis along the descent (original: internally unstable at every "
+                                 "point; a near-constant series on a ±2.5 % range)", dpi=100)
 
 
 def _conclusions(by, fro, label):
@@ -180,7 +184,8 @@ def _conclusions(by, fro, label):
     get = lambda sc, law: by[sc, label[law]]  # noqa: E731
     dc_ok = all(get(sc, "dcgain")[6] == "–" for sc in scen)
     orig = [get(sc, "original-frozen")[6] for sc in scen]
-    better = [sc for sc in scen if get(sc, "dcgain")[2] < get(sc, "none")[2]]
+    better = [sc for sc in scen if get(sc, "dcgain")[6] == "–"
+              and (get(sc, "none")[6] != "–" or get(sc, "dcgain")[2] < get(sc, "none")[2])]
     sched_gain = [get(sc, "dcgain-frozen")[3] / get(sc, "dcgain")[3] for sc in scen]
     ramp, step = scen[1], scen[2]
     gm = {round(r["dc_gm_db"], 2) for r in fro}
@@ -208,7 +213,7 @@ def _conclusions(by, fro, label):
     ]
 
 
-def run(out_dir: Path, progress: bool = True) -> Path:
+def run(out_dir: Path, progress: bool = True, full: bool = False) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     base_dict = glider_dict()
@@ -229,13 +234,17 @@ def run(out_dir: Path, progress: bool = True) -> Path:
         rows.append([scen, dict(LAWS)[law], m["peak_dev"], m["rms_dev"], m["final_err"], m["max_ua"],
                      f"{m['diverged_at']:.3g} s" if m["diverged_at"] is not None else "–"])
     label = dict(LAWS)
+    table_rows = [r[:2] + (["diverged"] * 4 if r[6] != "–" else r[2:6]) + r[6:] for r in rows]
     for i, scen in enumerate(("nominal", "effectiveness ramp 1 -> 0.5 (t = 15-20 s)",
                               "reduced static margin (C_m_alpha x 0.5)")):
         plot_runs([(label[law], runs[scen, law]) for law in ("none", "matched", "dcgain")],
-                  out_dir / f"hypersonic_run{i + 1}.png", title=f"glider descent: {scen}", signals=("y", "u_a"))
+                  out_dir / f"hypersonic_run{i + 1}.png", title=f"glider descent: {scen}", signals=("y", "u_a"),
+                  names=plant_record(base))
     plot_runs([(label[law], runs["nominal", law]) for law in ("dcgain", "original-frozen")],
               out_dir / "hypersonic_original.png", title="the original law (frozen at Mach 8) on the NMP glider",
-              signals=("y", "u_a"), xlim=(0.0, 3.0))
+              signals=("y", "u_a"), xlim=(0.0, 3.0), names=plant_record(base),
+              diverged={label[law]: metrics(runs["nominal", law], y_model)["diverged_at"]
+                        for law in ("dcgain", "original-frozen")})
     fro = frozen_analysis(base, progress)
     _frozen_plot(fro, out_dir / "hypersonic_frozen.png")
     d8, d4 = derivatives(8.0), derivatives(4.0)
@@ -244,15 +253,25 @@ def run(out_dir: Path, progress: bool = True) -> Path:
                  r["dc_gm_db"], r["dc_pm"], r["dc_dm_ms"], r["m_dm_ms"], r["dc_alpha"], r["leak"], r["kmax"]]
                 for r in fro]
     by = {(r[0], r[1]): r for r in rows}
+    n_div = {law: sum(by[sc, label[law]][6] != "–" for sc in SCENARIOS) for law, _ in LAWS}
+    when = sorted(float(by[sc, label["original-frozen"]][6].split()[0]) for sc in SCENARIOS
+                  if by[sc, label["original-frozen"]][6] != "–")
     md = [
         "# The hypersonic glider descent: scheduled L1 augmentation", "",
+        f"**Headline.** The scheduled dcgain law flies {len(SCENARIOS) - n_div['dcgain']} of the {len(SCENARIOS)} "
+        f"scenarios without divergence; the original law (realisable only frozen at Mach 8) diverges in "
+        f"{n_div['original-frozen']} of {len(SCENARIOS)}"
+        + (f" (at {when[0]:.3g}-{when[-1]:.3g} s)" if when else "") + ": γ/δ_e has a right-half-plane zero at "
+        f"every Mach.", "",
         "Paper Sections I-II (the LTV motivation; Eq. 4 vs Eq. 17) with the test matrix of Prime's GHAME study "
         "that the paper cites. Generated by `analysis/hypersonic_descent.py` (`l1sym report`); the case is "
         "`analysis/cases/glider_descent.toml` (the same case as a file; tests/test_hypersonic.py checks that it equals this script's numbers).", "",
         "**The vehicle numbers are representative, not a vehicle's data**: an X-43-class lifting body (m = 1300 kg, "
         "S = 3.3 m², c = 3.6 m, I_yy = 5000 kg m²), coefficient trends of the supersonic thin-airfoil form "
         "a + b/√(M² − 1), an exponential atmosphere, and a 40 s descent from Mach 8 at 30 km to Mach 4 at 20 km "
-        f"(dynamic pressure {d8['qbar'] / 1e3:.0f} kPa → {d4['qbar'] / 1e3:.0f} kPa). States [α, q, θ], elevator "
+        f"(dynamic pressure {d8['qbar'] / 1e3:.1f} kPa at Mach 8 and {d4['qbar'] / 1e3:.1f} kPa at Mach 4, "
+        f"{max(r['qbar_kPa'] for r in fro):.1f} kPa at most on the way (Mach "
+        f"{max(fro, key=lambda r: r['qbar_kPa'])['mach']:.2g}): close to a constant-q descent). States [α, q, θ], elevator "
         "input, output γ = θ − α; the scheduling variable is Mach, tables at Mach 4, 5, 6, 7, 8 interpolated "
         "linearly; the pole-placement baseline holds −4 ± 3j, −2 at every Mach (Ackermann in the graph), and the "
         "controller recomputes e^(A_s Ts), Φ, the gain and the law's ZOH from Mach at each 1 ms sample.", "",
@@ -273,9 +292,9 @@ def run(out_dir: Path, progress: bool = True) -> Path:
         "(`uncertainty.actuator_gain`; paper Eq. 1's Λ would scale u_a only). The reduced static margin is "
         "modelled as the matched moment f1 = 0.01 + (ΔC_mα/C_mδ) α with ΔC_mα = +½|C_mα| at mid-descent; "
         "'frozen' laws are LTI designs at Mach 8 run on the scheduled plant. A diverged run's metrics are "
-        "taken before it diverged.", "",
-        markdown_table(["scenario", "law", "peak |γ − γ_M|", "rms |γ − γ_M|", "final |r − γ|", "max |u_a|",
-                        "diverged at"], rows, fmt=".4g"),
+        "not listed (a metric cut at the divergence would rank it best): its row says 'diverged'.", "",
+        markdown_table(["scenario", "law", "peak |γ − γ_M| rad", "rms |γ − γ_M| rad", "final |r − γ| rad",
+                        "max |u_a| rad", "diverged at"], table_rows, fmt=".4g"),
         "What the numbers support:", "",
         *_conclusions(by, fro, label), "",
         "![nominal](hypersonic_run1.png)", "", "![ramp](hypersonic_run2.png)", "",

@@ -445,7 +445,8 @@ def plot_claims(cfg, runs: dict, path: Path, t_max: float = 20.0) -> Path:
     ym = runs["y_M"]
     k = ym.t <= t_max
     for i, name in enumerate(("β", "φ")):
-        axes[0, i].plot(*_thin(ym.t[k], ym.y[k, i]), "k:", lw=1.2, label="y_M (desired)")
+        axes[0, i].plot(*_thin(ym.t[k], ym.y[k, i]), "k:", lw=1.6, zorder=5,  # on top: the laws lie on it
+                        label="y_M (desired; drawn on top)")
         for law in LAWS:
             res = runs[law]
             t, y, dev, u = _thin(res.t[k], res.y[k, i], res.y[k, i] - ym.y[k, i], res.u_a[k, i])

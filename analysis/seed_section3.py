@@ -14,8 +14,9 @@ from tqdm import tqdm
 
 from l1sym import default_config, design_adaptation, design_model_from_config, run_metrics, simulate_config
 from l1sym.io.files import write_text_atomic
-from l1sym.io.plots import plot_runs, pyplot
+from l1sym.io.plots import heatmap, plot_runs, pyplot, save_figure, shared_range
 from l1sym.io.report import machine_line, markdown_table
+from l1sym.plant.nonlinear import plant_record
 
 HERE = Path(__file__).resolve().parent
 LAW_LABEL = {"none": "no augmentation", "matched": "matched only", "original": "original (Eq. 17)",
@@ -62,30 +63,25 @@ def _sweep(base, progress):
 
 
 def _heatmaps(sweep, path):
+    """The two ratio maps on ONE colour scale covering both (log, centred on 1: dcgain better is blue, worse red),
+    each cell's value written in it."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     panels = [
         ("pre_step_peak", "transient peak |y - r| before the step:\ndcgain / original"),
         ("u_a_settling_s", "2 % settling time of u_a:\ndcgain / original"),
     ]
+    ratios = {key: sweep["dcgain"][key] / sweep["original"][key] for key, _ in panels}
+    lo, hi = shared_range(*ratios.values())
     for ax, (key, title) in zip(axes, panels):
-        ratio = sweep["dcgain"][key] / sweep["original"][key]
-        im = ax.imshow(ratio, origin="lower", cmap="RdBu_r", vmin=0.5, vmax=1.5, aspect="auto")
-        ax.set_xticks(range(len(SAMPLE_TIMES)), [f"{Ts * 1e3:g}" for Ts in SAMPLE_TIMES])
-        ax.set_yticks(range(len(OMEGAS)), [f"{w:g}" for w in OMEGAS])
-        ax.set_xlabel("Ts [ms]")
-        ax.set_ylabel("omega_matched = omega_unmatched [rad/s]")
+        heatmap(ax, ratios[key], [f"{Ts * 1e3:g}" for Ts in SAMPLE_TIMES], [f"{w:g}" for w in OMEGAS],
+                xlabel="Ts [ms]", ylabel="ω_matched = ω_unmatched [rad/s]", cbar_label="ratio dcgain / original",
+                vmin=lo, vmax=hi, centre=1.0, cmap="RdBu_r", fmt=".2f")
         ax.set_title(title, fontsize=10)
-        for i in range(ratio.shape[0]):
-            for j in range(ratio.shape[1]):
-                ax.text(j, i, f"{ratio[i, j]:.2f}", ha="center", va="center", fontsize=7)
-        fig.colorbar(im, ax=ax, shrink=0.85)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, title=f"Both laws over ω x Ts (one colour scale, ratios {lo:.2f} .. {hi:.2f})")
 
 
-def run(out_dir: Path, progress: bool = True) -> Path:
+def run(out_dir: Path, progress: bool = True, full: bool = False) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     base = default_config().replace(controller={"law": "dcgain"})
@@ -109,20 +105,22 @@ def run(out_dir: Path, progress: bool = True) -> Path:
         "fig8_9": "Figs. 8-9: original vs inverse-DC-gain law, and their adaptive signals",
         "fig10": "Fig. 10: ramp with uncertainties, all laws",
     }
+    names = plant_record(base)  # the paper's case is dimensionless: names, no units
     for fig, (cfg, laws) in cases.items():
         signals = ("y",) if fig in ("fig3", "fig4", "fig5") else ("y", "u_a")
         plot_runs([(LAW_LABEL[law], results[fig, law]) for law in laws], out_dir / f"seed_{fig}.png",
-                  title=titles[fig], signals=signals)
+                  title=titles[fig], signals=signals, names=names)
     plot_runs([(LAW_LABEL[law], results["fig8_9", law]) for law in ("original", "dcgain")],
               out_dir / "seed_fig8_9_zoom.png", title="Figs. 8-9, first 0.6 s (the uncertainty transient)",
-              signals=("y", "u_a", "sigma_hat"), xlim=(0.0, 0.6))
+              signals=("y", "u_a", "sigma_hat"), xlim=(0.0, 0.6), names=names)
 
     # variant: the uncertainty appears together with the step at t0 = 2 s
     late = base.replace(uncertainty={"f1": "0.05*step(t - 2)", "f2": "0.001*step(t - 2)"})
     late_runs = {law: simulate_config(late, law) for law in ("original", "dcgain")}
     late_m = {law: _metrics(r, late)[0] for law, r in late_runs.items()}
     plot_runs([(LAW_LABEL[law], r) for law, r in late_runs.items()], out_dir / "seed_late_uncertainty.png",
-              title="Variant: f1, f2 switched on with the step at t = 2 s", signals=("y", "u_a"), xlim=(1.8, 3.5))
+              title="Variant: f1, f2 switched on with the step at t = 2 s", signals=("y", "u_a"), xlim=(1.8, 3.5),
+              names=names)
 
     a, b = results["fig8_9", "original"], results["fig8_9", "dcgain"]
     ss_dy = abs(a.y[-1, 0] - b.y[-1, 0])
@@ -151,6 +149,11 @@ def run(out_dir: Path, progress: bool = True) -> Path:
     worse_settle = settle_ratio >= 1.0
     md = [
         "# Paper Section III reproduced: the seed SISO case",
+        "",
+        f"**Headline.** Both laws reach the same steady state (|y_original - y_dcgain| = {ss_dy:.2g} after "
+        f"{base.simulation.t_final:g} s); the inverse-DC-gain law's uncertainty transient peaks at least as high in "
+        f"{int(worse_peak.sum())} of {worse_peak.size} ω x Ts points, by {np.nanmin(peak_ratio):.3f}x to "
+        f"{np.nanmax(peak_ratio):.3f}x, the gap growing with Ts.",
         "",
         "Generated by `analysis/seed_section3.py` (run by `l1sym report`); every number below is measured "
         "by that script. Paper: Banerjee, *L1 Adaptive Controller - Performance Analysis of the Inverse DC "

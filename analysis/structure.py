@@ -20,6 +20,7 @@ from l1sym.analysis.linearize import linearize_config
 from l1sym.io.files import write_text_atomic
 from l1sym.io.plots import plot_pole_zero, plot_runs
 from l1sym.io.report import machine_line, markdown_table
+from l1sym.plant.nonlinear import plant_record
 
 HERE = Path(__file__).resolve().parent
 LAWS = ("none", "matched", "original", "dcgain")
@@ -77,7 +78,7 @@ def _zero_rows(rep):
     return rows
 
 
-def _seed_section(out_dir: Path) -> list[str]:
+def _seed_section(out_dir: Path) -> tuple[dict, list[str]]:
     base = default_config()
     rep = _check(base)
     plot_pole_zero(rep, out_dir / "structure_seed_pz.png", laws=("original", "dcgain"),
@@ -97,7 +98,7 @@ def _seed_section(out_dir: Path) -> list[str]:
         ss_rows.append([f"{L_p:g}", leak[0, 0], leak[1, 0], leak[1, 1], pred, lin, measured,
                         r["sampling"]["Ts_for_target"]])
     s = rep["sampling"]
-    return [
+    return rep, [
         "## 1. The seed case (Section III, paper Eq. 21)", "",
         "`l1sym check` on the built-in seed case (`L_p = 0`, Ts = 1 ms, ω = 40 rad/s):", "",
         markdown_table(["assumption", "holds", "evidence"], _assumption_rows(rep)),
@@ -143,7 +144,7 @@ def _seed_section(out_dir: Path) -> list[str]:
     ]
 
 
-def _nmp_section(out_dir: Path) -> list[str]:
+def _nmp_section(out_dir: Path) -> tuple[dict, list[str]]:
     cfg = load_config(HERE / "cases" / "nmp_gamma.toml")
     rep = _check(cfg)
     plot_pole_zero(rep, out_dir / "structure_nmp_pz.png", laws=("original", "dcgain"),
@@ -154,7 +155,7 @@ def _nmp_section(out_dir: Path) -> list[str]:
         runs = {law: simulate_config(short, law) for law in ("original", "dcgain")}
     plot_runs([(law, runs[law]) for law in ("dcgain", "original")], out_dir / "structure_nmp_runs.png",
               title="nmp-gamma: y looks tidy under the original law while its u_a grows",
-              signals=("y", "u_a"), xlim=(0.0, 1.5))
+              signals=("y", "u_a"), xlim=(0.0, 1.5), names=plant_record(cfg))
     growth = []
     for t in (0.5, 1.0, 1.5, 2.0):
         k = int(round(t / cfg.controller.Ts))
@@ -163,7 +164,7 @@ def _nmp_section(out_dir: Path) -> list[str]:
     z = rep["zeros"]
     dc = rep["laws"]["dcgain"]
     orig = rep["laws"]["original"]
-    return [
+    return rep, [
         "## 2. A non-minimum-phase plant: flight-path angle from the elevator", "",
         "`analysis/cases/nmp_gamma.toml`: short-period and pitch-attitude dynamics, x = [α, q, θ], "
         "input the elevator, output γ = θ − α (Z_α = −1.2, M_α = −4, M_q = −1.6, Z_δ = −0.12, M_δ = −6; "
@@ -199,7 +200,7 @@ def _nmp_section(out_dir: Path) -> list[str]:
     ]
 
 
-def run(out_dir: Path, progress: bool = True) -> Path:
+def run(out_dir: Path, progress: bool = True, full: bool = False) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     md = ["# Structural analysis: Assumptions 1-5, zeros, internal stability", "",
@@ -210,8 +211,13 @@ def run(out_dir: Path, progress: bool = True) -> Path:
           "(Emami-Naeini & Van Dooren 1982) and by SLICOT AB08ND, compared; loops from the Jacobians of the "
           "controller's CasADi step with the plant discretised exactly (ZOH); L1 norms by exact impulse-response "
           "integration between located sign changes with a Lyapunov tail bound.", ""]
-    md += _seed_section(out_dir)
-    md += _nmp_section(out_dir)
+    seed, seed_md = _seed_section(out_dir)
+    nmp, nmp_md = _nmp_section(out_dir)
+    verdict = lambda rep, law: "internally stable" if rep["laws"][law]["internally_stable"] else "internally UNSTABLE"  # noqa: E731
+    md[1:1] = ["", f"**Headline.** Seed case: original {verdict(seed, 'original')}, dcgain {verdict(seed, 'dcgain')}; "
+               f"the non-minimum-phase γ plant (zero {_z(nmp['nmp_zeros'], 4)} rad/s): original "
+               f"{verdict(nmp, 'original')}, dcgain {verdict(nmp, 'dcgain')}."]
+    md += seed_md + nmp_md
     md += [f"Machine: {machine_line()}.", ""]
     return write_text_atomic(out_dir / "structure.md", "\n".join(md))
 

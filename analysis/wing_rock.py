@@ -29,7 +29,7 @@ from l1sym.analysis.check import check_config
 from l1sym.analysis.linearize import linearize_config
 from l1sym.analysis.margins import margins_config
 from l1sym.io.files import write_text_atomic
-from l1sym.io.plots import plot_runs, pyplot
+from l1sym.io.plots import plot_runs, pyplot, save_figure
 from l1sym.io.report import machine_line, markdown_table
 from l1sym.plant.nonlinear import build_model, plant_record
 from l1sym.simulate.sweep import desired_response, run_sweep, sweep_spec_from_dict
@@ -46,8 +46,24 @@ SUPPRESSED = 1.0 * DEG
 RECOVERED = 1e-3
 #: A drawn run holds the command when it ends within this of it (rad).
 HELD = 0.05
-PHI0 = np.round(np.arange(-1.4, 1.4001, 0.1), 10)
-P0 = np.round(np.arange(-0.2, 0.2001, 0.05), 10)
+#: The basin grid and the Monte-Carlo draws: ``full`` (``l1sym report --full``) and the default (within 60 s on
+#: the 2-core machine): (phi0 step [rad], p0 step [rad/t̄], draws).
+GRIDS = {True: (0.1, 0.05, 100), False: (0.2, 0.1, 40)}
+
+
+def _grid_shape(full: bool) -> tuple[int, int]:
+    phi0, p0, _ = grids(full)
+    return phi0.size, p0.size
+
+
+def _grid_size(full: bool) -> int:
+    return int(np.prod(_grid_shape(full)))
+
+
+def grids(full: bool) -> tuple[np.ndarray, np.ndarray, int]:
+    """The basin's phi0 and p0 grids and the number of drawn wings."""
+    dphi, dp, draws = GRIDS[full]
+    return (np.round(np.arange(-1.4, 1.4001, dphi), 10), np.round(np.arange(-0.2, 0.2001, dp), 10), draws)
 FAST_POLES = [[-0.14, 0.14282856857], [-0.14, -0.14282856857]]   # omega_n = 0.2, zeta = 0.7
 
 
@@ -152,7 +168,7 @@ def bank(cfg, amplitudes) -> tuple[list, dict, dict]:
 
 # -- the basin: a sweep over initial states ---------------------------------------------------------------------------
 
-def basin(cfg, laws, progress: bool) -> dict:
+def basin(cfg, laws, progress: bool, PHI0: np.ndarray, P0: np.ndarray) -> dict:
     """Per law a (len(P0), len(PHI0)) map: 1 recovered, 0 bounded but not recovered, -1 diverged."""
     spec = sweep_spec_from_dict({"laws": list(laws), "draws": 1, "t_final": 250.0,
                                  "x0": {"phi": PHI0.tolist(), "p": P0.tolist()}})
@@ -165,7 +181,7 @@ def basin(cfg, laws, progress: bool) -> dict:
         i = int(np.argmin(np.abs(P0 - r["x0"][1])))
         j = int(np.argmin(np.abs(PHI0 - r["x0"][0])))
         out[r["law"]][i, j] = -1 if r["diverged"] else (1 if r["final_error"] <= RECOVERED else 0)
-    return {"maps": out, "wall": wall, "runs": len(res.runs)}
+    return {"maps": out, "wall": wall, "runs": len(res.runs), "phi0": PHI0, "p0": P0}
 
 
 def monte_carlo(cfg, progress: bool, draws: int = 100) -> list:
@@ -243,12 +259,10 @@ def _phase_plot(op, path):
     for a in (ax, az):
         a.grid(True, alpha=0.3)
         a.legend(fontsize=8, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
-def _basin_plot(maps: dict, fast: dict, path):
+def _basin_plot(maps: dict, fast: dict, path, PHI0, P0):
     plt = pyplot()
     from matplotlib.colors import ListedColormap
 
@@ -273,9 +287,7 @@ def _basin_plot(maps: dict, fast: dict, path):
                         Patch(color="#d62728", label="diverged")], loc="upper center", ncol=3, fontsize=9,
                bbox_to_anchor=(0.5, 0.95))
     fig.suptitle(f"Initial states each law recovers from (sweep over a {PHI0.size} x {P0.size} grid, no command)")
-    fig.tight_layout(rect=(0, 0, 1, 0.91))
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100, rect=(0, 0, 1, 0.91))
 
 
 # -- the report -------------------------------------------------------------------------------------------------------
@@ -289,7 +301,7 @@ def _r_max(cfg) -> tuple[float, float]:
     return phi_m, 2.0 * phi_m / 3.0
 
 
-def run(out_dir: Path, progress: bool = True) -> Path:
+def run(out_dir: Path, progress: bool = True, full: bool = False) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = _config()
@@ -312,11 +324,12 @@ def run(out_dir: Path, progress: bool = True) -> Path:
               signals=("y", "u", "u_a"), names=names, xlim=(0.0, 200.0),
               title=f"bank command 0.35 rad (20°) at t = 20 t̄ (baseline alone drawn until |φ| > 1.6 rad);\n{same}")
     lin = linear(cfg)
-    slow = basin(cfg, LAWS, progress)
+    PHI0, P0, draws = grids(full)
+    slow = basin(cfg, LAWS, progress, PHI0, P0)
     fast_cfg = cfg.replace(plant={"baseline_poles": np.array([complex(*p) for p in FAST_POLES])})
-    fast = basin(fast_cfg, ("none", "dcgain"), progress)
-    _basin_plot(slow["maps"], fast["maps"], out_dir / "wing_rock_basin.png")
-    mc = monte_carlo(cfg, progress)
+    fast = basin(fast_cfg, ("none", "dcgain"), progress, PHI0, P0)
+    _basin_plot(slow["maps"], fast["maps"], out_dir / "wing_rock_basin.png", PHI0, P0)
+    mc = monte_carlo(cfg, progress, draws)
     md = _markdown(cfg, op, eng_rows, bank_rows, lin, slow, fast, mc)
     return write_text_atomic(out_dir / "wing_rock.md", md)
 
@@ -328,6 +341,7 @@ def _markdown(cfg, op, eng_rows, bank_rows, lin, slow, fast, mc) -> str:
     wn = math.sqrt(float(np.prod(np.abs(cfg.plant.baseline_poles))))
     counts = {law: int(np.sum(m == 1)) for law, m in slow["maps"].items()}
     fast_counts = {law: int(np.sum(m == 1)) for law, m in fast["maps"].items()}
+    PHI0, P0 = slow["phi0"], slow["p0"]
     n_grid = PHI0.size * P0.size
     row0 = slow["maps"]["none"][int(np.argmin(np.abs(P0)))]
     base_edge = max(abs(PHI0[j]) for j in range(PHI0.size) if row0[j] == 1)
@@ -415,8 +429,12 @@ def _markdown(cfg, op, eng_rows, bank_rows, lin, slow, fast, mc) -> str:
         f"{bank35[LABEL['matched']][2]} rad: its steady-state error is the leakage of the matched uncertainty into "
         "σ̂2 that only the full laws cancel at DC (the paper's point, here on a nonlinear plant).", "",
         "## The region each law recovers from", "",
-        f"A sweep (`[x0]` over φ0 = {PHI0[0]:g} … {PHI0[-1]:g} rad step 0.1, p0 = {P0[0]:g} … {P0[-1]:g} rad/t̄ step "
-        f"0.05: {n_grid} starts per law, {slow['runs']} runs in {slow['wall']:.0f} s; the faster baseline "
+        (f"(`l1sym report --full`: the fine grid and {mc[0][1]} draws.)" if n_grid == _grid_size(True) else
+         f"(The default, light grid and {mc[0][1]} draws, within a minute; `l1sym report --full` or "
+         f"`python analysis/wing_rock.py --full` runs the {' x '.join(map(str, _grid_shape(True)))} grid and "
+         f"{GRIDS[True][2]} draws.)"), "",
+        f"A sweep (`[x0]` over φ0 = {PHI0[0]:g} … {PHI0[-1]:g} rad step {PHI0[1] - PHI0[0]:.2g}, p0 = {P0[0]:g} … {P0[-1]:g} rad/t̄ "
+        f"step {P0[1] - P0[0]:.2g}: {n_grid} starts per law, {slow['runs']} runs in {slow['wall']:.0f} s; the faster baseline "
         f"{fast['runs']} runs in {fast['wall']:.0f} s), no command, 250 t̄.", "",
         markdown_table(["law", "recovered (ω_n = 0.1)", "recovered (ω_n = 0.2)"],
                        [[LABEL[law], f"{counts[law]}/{n_grid}",
@@ -430,7 +448,7 @@ def _markdown(cfg, op, eng_rows, bank_rows, lin, slow, fast, mc) -> str:
         "80° of bank, beyond the amplitudes the model was fitted to (the rock's 35°): the maps say what this model "
         "does, not what a wing would do there.", "",
         "## Parameters drawn", "",
-        "100 draws (`[random.parameters]`) of L_δ ∈ U[0.5, 1.5] (the aileron's effectiveness, known only roughly), "
+        f"{mc[0][1]} draws (`[random.parameters]`) of L_δ ∈ U[0.5, 1.5] (the aileron's effectiveness, known only roughly), "
         "θ2 ∈ U[0.5, 2] × nominal (the negative damping that drives the rock) and θ5 ∈ U[0.5, 1.5] × nominal (the "
         "softening), with the design left at the nominal trim; a 0.2 rad command, 200 t̄.", "",
         markdown_table(["law", "runs", "diverged", f"off the command by > {HELD:g} rad at the end", "holding",
@@ -475,4 +493,4 @@ def _markdown(cfg, op, eng_rows, bank_rows, lin, slow, fast, mc) -> str:
 
 
 if __name__ == "__main__":
-    print(run(HERE.parent / "reports", progress=True))
+    print(run(HERE.parent / "reports", progress=True, full="--full" in sys.argv[1:]))
