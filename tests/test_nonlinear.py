@@ -381,7 +381,8 @@ def test_plot_labels_carry_names_and_units(tmp_path):
                         signals=("y", "u_a", "sigma_hat", "x"))
     finally:
         plots.save_figure = original
-    assert seen["labels"] == ["output y1", "adaptive signal u_a [N m]", "estimate sigma_hat", "state x"]
+    # sigma_hat's matched entries are in the input's unit (u_a cancels them), its unmatched ones along B_2
+    assert seen["labels"] == ["output y1", "adaptive signal u_a [N m]", "estimate σ̂ (matched entries [N m])", "state x"]
     assert seen["legend"] == ["dcgain matched u", "dcgain unmatched 1"]
     assert seen["x"] == "t [s]"
 
