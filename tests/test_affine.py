@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import MIMO
-from l1sym.config import config_from_dict
+from l1sym.config import config_from_dict, default_config
 from l1sym.plant.true_plant import true_plant_from_config
 from l1sym.simulate.affine import AffineRunner, affine_coefficients, padding
 from l1sym.simulate.cache import compiler
@@ -168,3 +168,22 @@ def test_padding_covers_the_state_in_whole_blocks(n_z):
     nzp, ib, acc = padding(n_z)
     assert nzp >= n_z and nzp % ib == 0 and ib % 4 == 0 and acc >= 1
     assert nzp - n_z < ib
+
+
+def test_simulate_runs_blas_on_one_thread(monkeypatch):
+    """The rows' products are small: with OpenBLAS threads a busy 2-core machine ran them 40x slower
+    (l1sym.threads); simulate itself must hold one BLAS thread while it runs, whoever calls it."""
+    from threadpoolctl import threadpool_info
+
+    import l1sym.simulate.closed_loop as cl
+
+    seen = []
+    original = cl.run_chunks
+
+    def recording(*args, **kwargs):
+        seen.extend(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(cl, "run_chunks", recording)
+    cl.simulate_config(default_config().replace(simulation={"t_final": 0.1}))
+    assert seen and set(seen) == {1}

@@ -113,7 +113,6 @@ def _runner(loop, plan, backend: str, k: int, stats: dict):
     return chunk_function(loop, chunk, backend=backend, stats=stats), backend, chunk
 
 
-@single_blas_call
 def _run_arguments(controller, plant, r, samples, x0, substeps, decimate, backend):
     """The checked arguments of :func:`simulate`: ``(k, reference, x0, substeps)``, ``reference(index)`` the
     (len, m) reference rows of the samples ``index`` (a slice or an index array)."""
@@ -130,8 +129,9 @@ def _run_arguments(controller, plant, r, samples, x0, substeps, decimate, backen
             raise ConfigError("simulate with a reference function needs samples")
         k = int(samples)
 
-        def reference(index):
-            return np.asarray(r(np.arange(k)[index] * Ts), dtype=float)
+        def reference(index):  # a chunk's slice or the kept samples' indices (no arange of the whole run)
+            steps = np.arange(*index.indices(k)) if isinstance(index, slice) else np.asarray(index)
+            return np.asarray(r(steps * Ts), dtype=float)
     else:
         check_real(r, "r", "a (k, m) array")
         r_arr = np.asarray(r, dtype=float)
@@ -159,6 +159,7 @@ def _run_arguments(controller, plant, r, samples, x0, substeps, decimate, backen
     return k, reference, x0, substeps
 
 
+@single_blas_call
 def simulate(controller: Controller, plant: TruePlant, r, *, samples: int | None = None, x0=None,
              integrator: str = "auto", substeps: int | None = None, backend: str = "auto",
              decimate: int = 1) -> SimulationResult:
@@ -225,7 +226,7 @@ def simulate(controller: Controller, plant: TruePlant, r, *, samples: int | None
     lay = row_layout(n, m)
     keep = np.arange(0, k, decimate)
     t = keep * Ts
-    part = {key: np.ascontiguousarray(rows[:, sl]) for key, sl in lay.items()}
+    part = {key: rows[:, sl] for key, sl in lay.items()}     # views of the rows: no copy of a long run
     r_kept = reference(keep) + plant.trim_output
     info = {"integrator": plan.integrator, "integrator_reason": plan.reason, "backend": backend,
             "substeps": plan.substeps, "delay_line": plan.lags, "loop_states": plan.n_z, "decimate": decimate, "samples": k,
