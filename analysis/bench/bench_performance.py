@@ -17,6 +17,7 @@ Writes ``reports/performance.md`` (``l1sym report --bench``, or ``python analysi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
 import subprocess
@@ -192,6 +193,21 @@ def library_anchors(cfg, matrices) -> list[list]:
     return rows
 
 
+@contextlib.contextmanager
+def cold_cache():
+    """An empty compile cache (``L1SYM_CACHE_DIR``) inside the block, the caller's restored after it."""
+    old = os.environ.get("L1SYM_CACHE_DIR")
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["L1SYM_CACHE_DIR"] = cache
+        try:
+            yield cache
+        finally:
+            if old is None:
+                os.environ.pop("L1SYM_CACHE_DIR")
+            else:
+                os.environ["L1SYM_CACHE_DIR"] = old
+
+
 # -- 2. plant size -------------------------------------------------------------------------------------------------------
 SIZES = (2, 4, 8, 16, 32, 64)
 
@@ -203,23 +219,16 @@ def size_section(work: Path) -> dict:
     for n in SIZES:
         d = random_case(n, 1 if n == 2 else 2, seed=n, t_final=(k - 1) * 2e-3)
         cfg = config_from_dict(d)
-        with tempfile.TemporaryDirectory() as cache:   # a cold cache: the first build compiles the kernel's shape
-            old = os.environ.get("L1SYM_CACHE_DIR")
-            os.environ["L1SYM_CACHE_DIR"] = cache
-            try:
-                cold = simulate_config(cfg)
-            finally:
-                if old is None:
-                    os.environ.pop("L1SYM_CACHE_DIR")
-                else:
-                    os.environ["L1SYM_CACHE_DIR"] = old
+        with cold_cache():   # the first build compiles the kernel's shape
+            cold = simulate_config(cfg)
         simulate_config(cfg)
         res, med, lo, hi = timed(lambda: simulate_config(cfg), 3)
         matrices, err = fair_check(cfg.replace(simulation={"t_final": 2.0}), 1001)
         fair = per_sample(cfg, matrices, min(k, 20_000))
         jit = None
         if n <= 16:
-            sx = simulate_config(cfg, backend="jit")
+            with cold_cache():   # the unrolled loop's own compile, not a cache hit
+                sx = simulate_config(cfg, backend="jit")
             jit = (sx.info["compile_s"], 1e6 * sx.info["run_s"] / k)
         nz = res.info.get("loop_states")
         rows.append({"n": n, "nz": nz, "cold_build": cold.info["build_s"], "build": res.info["build_s"],
@@ -236,16 +245,8 @@ def rk4_section() -> list[list]:
     rows = []
     for n in ((8,) if QUICK else (8, 16, 32)):
         d = random_case(n, 2, seed=n, t_final=2.0, uncertainty={"f2": "0.001*tanh(x[0])"})
-        with tempfile.TemporaryDirectory() as cache:
-            old = os.environ.get("L1SYM_CACHE_DIR")
-            os.environ["L1SYM_CACHE_DIR"] = cache
-            try:
-                res = simulate_config(config_from_dict(d), backend="jit")
-            finally:
-                if old is None:
-                    os.environ.pop("L1SYM_CACHE_DIR")
-                else:
-                    os.environ["L1SYM_CACHE_DIR"] = old
+        with cold_cache():
+            res = simulate_config(config_from_dict(d), backend="jit")
         rows.append([n, res.info["integrator"], res.info["substeps"], res.info["compile_s"],
                      1e6 * res.info["run_s"] / res.t.size])
     return rows
@@ -359,7 +360,8 @@ def targets(seed: dict, size: dict, swp: dict, dec: list, mg: dict) -> list[list
     best_mc = min(v[0] for v in swp["runs"].values())
     js, npz = seed["json"], seed["npz"]
     npz_write = npz[0] - whole
-    first, last = dec[0], dec[-1]
+    first, last = dec[0], dec[-1]       # K = 1 and K = 1000: the latter ~ the fixed part (loop, libraries)
+    scaling = (first[2] - last[2]) / max(dec[1][2] - last[2], 1e-9)
     out = [
         [f"`simulate`, seed, {seed['samples']:.0e} samples, whole command", ">= 4x the fair numpy loop",
          f"{fair_1m / whole:.1f}x ({whole:.3g} s vs {fair_1m:.3g} s)", _status(fair_1m / whole >= 4)],
@@ -376,8 +378,10 @@ def targets(seed: dict, size: dict, swp: dict, dec: list, mg: dict) -> list[list
          _status(js[0] <= 3 and js[3] <= 400)],
         ["`--npz` (the write, beyond the plain command)", "<= 0.3 s", f"{npz_write:.3g} s (whole {npz[0]:.3g} s)",
          _status(npz_write <= 0.3)],
-        ["`--decimate K` memory", "~ samples / K", f"{first[2]:.3g} MB at K = {first[0]}, {last[2]:.3g} MB at K = {last[0]}",
-         _status(last[2] < first[2] / 20)],
+        ["`--decimate K` memory", "~ samples / K",
+         f"{last[2]:.3g} MB fixed + {first[2] - last[2]:.3g} MB / K (K = 1: {first[2]:.3g} MB, K = 10: "
+         f"{dec[1][2]:.3g} MB; ratio of the parts above the fixed one {scaling:.1f} for 10x K)",
+         _status(5 <= scaling <= 20)],
         ["`margins`, seed, whole command", "<= 0.5 s", f"{mg['command'][0]:.3g} s", _status(mg["command"][0] <= 0.5)],
         ["`allmargin` of a 32-state loop, in-process", "<= 0.2 s", f"{mg['allmargin32'][0]:.3g} s",
          _status(mg["allmargin32"][0] <= 0.2)],
@@ -389,7 +393,7 @@ def targets(seed: dict, size: dict, swp: dict, dec: list, mg: dict) -> list[list
 
 def report(seed: dict, size: dict, rk4: list, swp: dict, dec: list, mg: dict) -> str:
     seed_rows = [["l1sym, in-process (build + run)", seed["samples"], seed["inproc"][0], seed["inproc"][1],
-                  seed["inproc"][2], 1e3 * seed["inproc"][0] / seed["samples"] * 1e3],
+                  seed["inproc"][2], 1e9 * seed["inproc"][0] / seed["samples"]],
                  ["l1sym, the run alone", seed["samples"], seed["run_ns"] * 1e-9 * seed["samples"], None, None,
                   seed["run_ns"]],
                  ["fair numpy loop (per-sample cost x samples)", seed["samples"], seed["fair_us"] * 1e-6 * seed["samples"],
