@@ -21,7 +21,9 @@ lives on the caller's stack; no mutable globals; no recursion; ``int`` indices.
 Everything is rendered and checked in a private folder first -- the stack measured, the source compiled
 with the strict flags by gcc and clang, a target built and measured -- and only then written to ``--out``,
 all or nothing (:class:`l1sym.io.files.Outputs`).  A file in ``--out`` that l1sym did not generate (a
-user's ``Makefile``) is never overwritten without ``force``; an internally unstable law is generated
+user's ``Makefile``, even one that mentions l1sym) or that was edited since is never overwritten without
+``force``: every generated file carries a marker line with the digest of its text
+(:mod:`l1sym.codegen.marker`); an internally unstable law is generated
 only with ``allow_unstable``, and its header then says so.
 """
 from __future__ import annotations
@@ -44,6 +46,7 @@ from ..config.values import check_choice
 from ..errors import ConfigError
 from ..simulate.cache import CompileError
 from ..step.builder import Controller
+from .marker import generated_by_l1sym, stamp
 from .target_files import makefile_include, target_files
 from .targets import TARGETS, callgraph_stack, header_note
 from .templates import FP_FLAGS, STRICT_FLAGS, example, fused_source, graph_source, header, makefile
@@ -197,6 +200,7 @@ def render(controller: Controller, *, prefix: str = "l1", real: str = "double", 
         mk = makefile_include(mk, prefix)
     files["Makefile"] = mk
     files.update(extra)
+    files = {name: stamp(name, text) for name, text in files.items()}
     for name, text in files.items():
         (workdir / name).write_text(text)
     figures, why = None, None
@@ -216,15 +220,6 @@ def _measure_target(workdir: Path, target: str, controller: Controller):
         return None, f"not measured ({str(exc).split(' ')[0]} missing)"
     except TargetError as exc:
         raise CompileError(f"the {target} build of the generated code failed: {str(exc)[:500]}") from None
-
-
-def _generated_by_l1sym(path: Path) -> bool:
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(400).decode("utf-8", "replace").lower()
-    except OSError:
-        return False
-    return "l1sym" in head or "-- a minimal main: reads rows" in head
 
 
 def generate(controller: Controller, out_dir: str | Path, *, prefix: str = "l1", real: str = "double",
@@ -269,10 +264,11 @@ def generate(controller: Controller, out_dir: str | Path, *, prefix: str = "l1",
                    allow_unstable=allow_unstable, workdir=Path(tmp))
     files = r["files"]
     if not force:
-        theirs = [name for name in files if (out / name).exists() and not _generated_by_l1sym(out / name)]
+        theirs = [name for name in files if (out / name).exists() and not generated_by_l1sym(out / name)]
         if theirs:
-            raise OutputError(f"--out {str(out_dir)!r} holds {', '.join(theirs)}, which l1sym did not generate; "
-                              "pass --force to overwrite")
+            raise OutputError(f"--out {str(out_dir)!r} holds {', '.join(theirs)}, which l1sym did not generate "
+                              "(or which was changed since; its l1sym-generated digest does not match); pass --force "
+                              "to overwrite")
     made = not out.exists()
     if made:
         try:

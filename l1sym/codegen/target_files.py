@@ -445,6 +445,7 @@ def write_target_files(gen_dir: str | Path, prefix: str, target: str | Target, r
         ``gen_dir`` has no ``<prefix>.h``, ``<prefix>.c`` or ``Makefile``.
     """
     from ..io.files import Outputs
+    from .marker import stamp
 
     d = Path(gen_dir)
     for need in (f"{prefix}.h", f"{prefix}.c", "Makefile"):
@@ -454,6 +455,6 @@ def write_target_files(gen_dir: str | Path, prefix: str, target: str | Target, r
     files["Makefile"] = makefile_include((d / "Makefile").read_text(), prefix)
     with Outputs() as out:
         for name, text in files.items():
-            out.write_text(d / name, text)
+            out.write_text(d / name, stamp(name, text))
         out.commit()
     return [d / name for name in files]
