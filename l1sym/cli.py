@@ -238,7 +238,8 @@ def cmd_codegen(args, out) -> int:
     config = _load(args.config)
     law = args.law or config.controller.law
     gen = generate_config(config, args.out, law=law, prefix=args.prefix, real=args.real, form=args.form,
-                          target=args.target, force=args.force, allow_unstable=args.allow_unstable)
+                          target=args.target, force=args.force, allow_unstable=args.allow_unstable,
+                          inputs=[args.config] if args.config else ())
     print(f"{config.name}: law {law}, Ts = {config.controller.Ts:g} s, {args.real}, form {args.form}, "
           f"target {args.target}")
     for path in gen.files:
@@ -426,7 +427,8 @@ def _add_report(sub) -> None:
     """The ``l1sym report`` sub-command's options."""
     rep = sub.add_parser("report", help="run every study in analysis/ and write reports/")
     rep.add_argument("--analysis", default="analysis", help="directory of study scripts (default: analysis)")
-    rep.add_argument("--out", default="reports", help="output directory (default: reports)")
+    rep.add_argument("--out", default="reports",
+                     help="output directory (default: reports); all or nothing: written only when every study succeeded")
     rep.add_argument("--only", nargs="*", metavar="STUDY", help="run only these studies (file stems)")
     rep.add_argument("--bench", action="store_true", help="also run the benchmarks (analysis/bench/; minutes)")
     rep.add_argument("--full", action="store_true",
@@ -464,6 +466,8 @@ def main(argv: list[str] | None = None) -> int:
             warnings.simplefilter("default")
             warnings.showwarning = _one_line_warning
             with Outputs() as out:
+                out.protect(getattr(args, "config", None), "config file")
+                out.protect(getattr(args, "spec", None), "sweep spec")
                 status = args.func(args, out)
                 written = out.commit()
         for name in written:

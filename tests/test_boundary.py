@@ -242,6 +242,49 @@ def _users_example_with_a_copied_marker(tmp):
                                               + "ab" * 32 + " */\n")
 
 
+def _links_to_config(tmp):
+    os.symlink("config.toml", tmp / "link.toml")
+    os.link(tmp / "config.toml", tmp / "hard.toml")
+    (tmp / "sub").mkdir()
+
+
+def _config_in_gen(tmp):
+    (tmp / "gen").mkdir()
+    (tmp / "gen" / "Makefile").write_text(cfg())
+
+
+def _studies(tmp):
+    (tmp / "ana").mkdir()
+    (tmp / "ana" / "ok.py").write_text("def run(out_dir):\n    return out_dir\n")
+    (tmp / "ana" / "binary.py").write_bytes(b"\xff\xfe def run(out_dir): pass\n")
+    (tmp / "notadir.txt").write_text("x")
+
+
+# hostile pass D2: an output that is an input (however it is named) is refused, every command and option
+for _what, _argv in [
+    ("simulate --json the config", ["simulate", "config.toml", "--json", "config.toml"]),
+    ("simulate --npz the config by a relative path", ["simulate", "config.toml", "--npz", "sub/../config.toml"]),
+    ("check --plot a symlink to the config", ["check", "config.toml", "--plot", "link.toml"]),
+    ("check --json the config through a symlink", ["check", "link.toml", "--json", "config.toml"]),
+    ("margins --json a hard link of the config", ["margins", "config.toml", "--json", "hard.toml"]),
+    ("sweep --json the config", ["sweep", "config.toml", "--spec", "spec.toml", "--json", "config.toml"]),
+    ("sweep --csv the spec", ["sweep", "config.toml", "--spec", "spec.toml", "--csv", "./spec.toml"]),
+    ("sweep --plot the spec by its absolute path", ["sweep", "config.toml", "--spec", "spec.toml", "--plot", "@ABS@"]),
+]:
+    case(f"output is an input: {_what}", _argv, r"is the (config file|sweep spec) this command reads; an output must "
+         r"not overwrite an input", {"config.toml": cfg(), "spec.toml": SPEC}, setup=_links_to_config)
+case("output is an input: codegen --force over the config in --out", ["codegen", "gen/Makefile", "--out", "gen", "--force"],
+     r"--out 'gen/Makefile' is the input file this command reads", setup=_config_in_gen)
+for _what, _argv, _message in [  # hostile pass E8, E9, D2 for report: refused before any study runs
+    ("--out a file", ["report", "--analysis", "ana", "--out", "notadir.txt"], r"--out 'notadir.txt' exists and is a file"),
+    ("--out /dev/full", ["report", "--analysis", "ana", "--out", "/dev/full"], r"exists and is a character device"),
+    ("--out the study folder", ["report", "--analysis", "ana", "--out", "ana"], r"is the study folder --analysis 'ana'"),
+    ("--out inside the study folder", ["report", "--analysis", "ana", "--out", "ana/rep"], r"or inside it"),
+    ("a study that is not UTF-8", ["report", "--analysis", "ana", "--out", "rep"],
+     r"study 'ana/binary.py' is not a readable Python file"),
+]:
+    case(f"report: {_what}", _argv, _message, setup=_studies)
+
 for _what, _argv, _message, _setup in [
     ("--json /dev/full", ["simulate", "--json", "/dev/full"], r"--json '/dev/full' exists and is a character device", None),
     ("--json a directory", ["simulate", "--json", "."], r"--json '.' exists and is a directory", None),
@@ -493,6 +536,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, monkeypatch, 
         (work / name).write_bytes(text.encode("utf-8", "surrogateescape"))
     if setup:
         setup(work)
+    argv = [str(work / "spec.toml") if a == "@ABS@" else a for a in argv]
     before = _listing(work)
     start = time.perf_counter()
     with warnings.catch_warnings():

@@ -40,7 +40,8 @@ def test_report_writes_section3(tmp_path):
 
 def test_report_prints_progress_and_wrote_lines_as_it_goes_and_writes_the_index(tmp_path):
     """Two tiny studies (written here): one progress line as each starts and one as it ends (with its time), a
-    'wrote' line per file, and reports/README.md with one line per study and its headline."""
+    'made' line per file as it appears (the report is all or nothing: files reach --out at the end, each with its
+    'wrote' line), and reports/README.md with one line per study and its headline."""
     studies = tmp_path / "analysis"
     (studies / "bench").mkdir(parents=True)
     for name, head in (("alpha", "A holds at 3 points."), ("beta", "B fails.")):
@@ -62,7 +63,8 @@ def test_report_prints_progress_and_wrote_lines_as_it_goes_and_writes_the_index(
     assert lines[0].startswith("[1/2] alpha: Study alpha: a test")
     assert any(ln.startswith("[1/2] alpha: done in ") for ln in lines)
     assert any(ln.startswith("[2/2] beta: done in ") for ln in lines)
-    assert lines.index(f"  wrote {out / 'alpha.png'}") < lines.index(next(ln for ln in lines if "[2/2] beta:" in ln))
+    assert lines.index(f"  made {out / 'alpha.png'}") < lines.index(next(ln for ln in lines if "[2/2] beta:" in ln))
+    assert lines.index(f"  wrote {out / 'alpha.png'}") > lines.index(next(ln for ln in lines if "[2/2] beta: done" in ln))
     assert lines[-1] == f"  wrote {out / 'README.md'}"
     index = (out / "README.md").read_text()
     assert "- [Study alpha](alpha.md) (" in index and "A holds at 3 points." in index and "B fails." in index
@@ -70,3 +72,36 @@ def test_report_prints_progress_and_wrote_lines_as_it_goes_and_writes_the_index(
                            "--only", "beta", "--full"], cwd=tmp_path, capture_output=True, text=True, env=env)
     assert proc.returncode == 0 and "# Study beta (full)" in (out / "beta.md").read_text()
     assert "Study alpha" in (out / "README.md").read_text()   # the index keeps the reports already there
+
+
+def _study(folder: Path, name: str, body: str) -> None:
+    folder.mkdir(exist_ok=True)
+    (folder / f"{name}.py").write_text("from pathlib import Path\n\n\ndef run(out_dir, full=False):\n"
+                                       f"    out_dir = Path(out_dir)\n    out_dir.mkdir(parents=True, exist_ok=True)\n"
+                                       f"{body}\n")
+
+
+def test_report_is_all_or_nothing(tmp_path):
+    """Hostile pass D3: a failing second study left the first study's files in --out, looking complete.
+    Studies now write into a private folder whose files reach --out only when every study succeeded."""
+    from l1sym.io.report import run_studies
+
+    ana = tmp_path / "ana"
+    _study(ana, "a_ok", "    (out_dir / 'a.md').write_text('a')\n    (out_dir / 'fig' ).mkdir()\n"
+                        "    (out_dir / 'fig' / 'a.png').write_bytes(b'png')\n    return out_dir / 'a.md'")
+    _study(ana, "b_fails", "    (out_dir / 'b.md').write_text('b')\n    raise RuntimeError('b fails')")
+    out = tmp_path / "rep"
+    with pytest.raises(RuntimeError, match="b fails"):
+        run_studies(ana, out)
+    assert not out.exists()
+    out.mkdir()
+    (out / "a.md").write_text("old")
+    (out / "a.md").chmod(0o640)
+    with pytest.raises(RuntimeError, match="b fails"):
+        run_studies(ana, out)
+    assert sorted(p.name for p in out.iterdir()) == ["a.md"] and (out / "a.md").read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []   # no staging folder left
+    assert run_studies(ana, out, ["a_ok"]) == [out / "a.md", out / "README.md"]
+    assert (out / "a.md").read_text() == "a" and (out / "fig" / "a.png").read_bytes() == b"png"
+    assert (out / "a.md").stat().st_mode & 0o777 == 0o640   # an existing file keeps its mode
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []

@@ -36,6 +36,7 @@ import re
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -224,7 +225,7 @@ def _measure_target(workdir: Path, target: str, controller: Controller):
 
 def generate(controller: Controller, out_dir: str | Path, *, prefix: str = "l1", real: str = "double",
              form: str = "graph", info: dict[str, Any] | None = None, target: str = "host", force: bool = False,
-             allow_unstable: bool = False) -> GeneratedCode:
+             allow_unstable: bool = False, inputs: Sequence[str | Path] = ()) -> GeneratedCode:
     """Write the controller's C into ``out_dir`` (created), all or nothing (see the module docstring).
 
     Parameters
@@ -239,6 +240,7 @@ def generate(controller: Controller, out_dir: str | Path, *, prefix: str = "l1",
     target : a key of :data:`l1sym.codegen.targets.TARGETS`
     force : overwrite files in ``out_dir`` that l1sym did not generate
     allow_unstable : generate an internally unstable law (its header says so)
+    inputs : files the caller read (the config): never overwritten, even with ``force``
 
     Raises
     ------
@@ -277,6 +279,8 @@ def generate(controller: Controller, out_dir: str | Path, *, prefix: str = "l1",
             raise OutputError(f"--out {str(out_dir)!r} cannot be created: {exc.strerror}") from None
     try:
         with Outputs() as o:
+            for path in inputs:
+                o.protect(path, "input file")
             for name in files:
                 o.add(out / name, "--out")
             for name, text in files.items():
@@ -311,7 +315,7 @@ def _trim_notes(config) -> list[str]:
 
 def generate_config(config, out_dir: str | Path, *, law: str | None = None, prefix: str = "l1",
                     real: str = "double", form: str = "graph", target: str = "host", force: bool = False,
-                    allow_unstable: bool = False) -> GeneratedCode:
+                    allow_unstable: bool = False, inputs: Sequence[str | Path] = ()) -> GeneratedCode:
     """:func:`generate` for a config's controller, with its name and hash in the header."""
     import warnings
 
@@ -328,5 +332,5 @@ def generate_config(config, out_dir: str | Path, *, law: str | None = None, pref
     info = {"name": config.name, "hash": config_hash(config), "omega_matched": c.omega_matched,
             "omega_unmatched": c.omega_unmatched, "filter_order": c.filter_order, "notes": _trim_notes(config)}
     return generate(controller, out_dir, prefix=prefix, real=real, form=form, info=info, target=target, force=force,
-                    allow_unstable=allow_unstable)
+                    allow_unstable=allow_unstable, inputs=inputs)
 

@@ -76,6 +76,15 @@ def check_target(path: str | Path, what: str) -> Path:
     return real
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    if a == b:
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist: not the same file
+        return False
+
+
 def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
@@ -97,6 +106,7 @@ class Outputs:
 
     def __init__(self):
         self._targets: dict[str, Path] = {}
+        self._inputs: list[tuple[Path, str]] = []
         self._temps: dict[Path, Path] = {}
         self.written: list[str] = []
 
@@ -113,8 +123,24 @@ class Outputs:
         real = check_target(path, what)
         if real in self._targets.values():
             raise OutputError(f"{what} {str(path)!r} is also another output of this command")
+        for source, name in self._inputs:
+            if _same_file(real, source):
+                raise OutputError(f"{what} {str(path)!r} is the {name} this command reads; an output must not "
+                                  "overwrite an input")
         self._targets[str(path)] = real
         return real
+
+    def protect(self, path: str | Path | None, what: str) -> None:
+        """Declare an input (None: none): no output of this command may be that file, however it is named
+        (a relative path, a symlink, a hard link); checked for outputs added before and after."""
+        if path is None or not isinstance(path, (str, Path)) or not str(path) or "\0" in str(path):
+            return
+        source = Path(os.path.realpath(path))
+        for key, real in self._targets.items():
+            if _same_file(real, source):
+                raise OutputError(f"output {key!r} is the {what} this command reads; an output must not "
+                                  "overwrite an input")
+        self._inputs.append((source, what))
 
     def _temp(self, path: str | Path) -> Path:
         key = str(path)
