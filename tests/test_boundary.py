@@ -350,6 +350,10 @@ case("sweep: dask without a scheduler", ["sweep", "--spec", "spec.toml", "--exec
 case("sweep: a malformed scheduler address", ["sweep", "--spec", "spec.toml", "--executor", "dask", "--scheduler",
                                               "127.0.0.1::::"], r"--scheduler must be an address such as tcp://",
      {"spec.toml": SPEC})
+for _scheme in ("tls", "ucx", "inproc"):  # hostile pass E4: TypeError from the Dask client, exit 3
+    case(f"sweep: a {_scheme}:// scheduler", ["sweep", "--spec", "spec.toml", "--executor", "dask", "--scheduler",
+                                             f"{_scheme}://127.0.0.1:1", "--connect-timeout", "2", "--quiet"],
+         r"the command line reaches a scheduler by tcp:// or ws:// only", {"spec.toml": SPEC})
 case("sweep: an unreachable scheduler", ["sweep", "--spec", "spec.toml", "--executor", "dask", "--scheduler",
                                          "tcp://127.0.0.1:1", "--connect-timeout", "2", "--quiet"],
      r"--scheduler tcp://127.0.0.1:1: no Dask scheduler answered within 2 s", {"spec.toml": SPEC})

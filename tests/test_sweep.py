@@ -73,6 +73,54 @@ def test_dask_local_cluster_equals_local_run(seed):
     assert _key(local) == _key(remote)
 
 
+def _listener(reply: bytes):
+    """A TCP port on 127.0.0.1 that accepts, optionally sends ``reply``, and then says nothing (not Dask)."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    held = []
+
+    def serve():
+        while True:
+            try:
+                c, _ = srv.accept()
+            except OSError:
+                return
+            held.append(c)
+            if reply:
+                c.sendall(reply)
+    threading.Thread(target=serve, daemon=True).start()
+    return srv, held
+
+
+@pytest.mark.parametrize("reply, message", [
+    (b"", r"no Dask scheduler answered within 2 s \(TimeoutError\)"),
+    (b"\xff" * 64, r"not a Dask scheduler"),                  # a stranger's bytes read as a 3 EiB frame length
+    (b"HTTP/1.0 400 Bad Request\r\n\r\n" * 4, r"not a Dask scheduler|no Dask scheduler answered"),
+])
+def test_dask_address_that_is_not_a_scheduler_fails_within_the_timeout(seed, reply, message):
+    """Hostile pass H2/E4: a listener that accepted and stayed silent hung the sweep despite --connect-timeout
+    (Dask's handshake read has no limit); garbage gave MemoryError (exit 3)."""
+    import time
+
+    from l1sym.simulate.sweep import _dask_client
+
+    pytest.importorskip("distributed")
+    srv, held = _listener(reply)
+    try:
+        start = time.perf_counter()
+        with pytest.raises(ConfigError, match=message):
+            _dask_client(f"tcp://127.0.0.1:{srv.getsockname()[1]}", 2.0)
+        assert time.perf_counter() - start < 8.0
+    finally:
+        srv.close()
+        for c in held:
+            c.close()
+
+
 def test_seed_reproducible_and_draws_differ(seed):
     spec = sweep_spec_from_dict({**SPEC, "grid": {}, "laws": ["dcgain"]})
     a = run_sweep(seed, spec, executor="serial", progress=False)

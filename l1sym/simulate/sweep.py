@@ -518,7 +518,11 @@ def _bar(total: int, progress: bool):
 
 
 def _dask_client(scheduler, timeout: float = 10.0):
-    """A ``distributed.Client`` on ``scheduler`` (an address or a client), given up after ``timeout`` s."""
+    """A ``distributed.Client`` on ``scheduler`` (an address or a client), given up after ``timeout`` s.
+
+    An address is probed first (:func:`_probe_scheduler`): Dask's own handshake waits without a limit on a
+    peer that accepts the connection and stays silent, and reads a stranger's bytes as a frame length.
+    """
     try:
         from distributed import Client
     except ImportError:
@@ -528,13 +532,22 @@ def _dask_client(scheduler, timeout: float = 10.0):
     if not isinstance(scheduler, str):
         return scheduler, False
     import re
-    if not re.fullmatch(r"(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+(:\d{1,5})?/?", scheduler):
+    if not re.fullmatch(r"[a-z]+://[^\s/]+(:\d{1,5})?/?", scheduler):
         raise ConfigError(f"--scheduler must be an address such as tcp://127.0.0.1:8786; got {scheduler!r}")
+    if not scheduler.startswith(("tcp://", "ws://")):
+        raise ConfigError(f"--scheduler {scheduler!r}: the command line reaches a scheduler by tcp:// or ws:// only "
+                          "(tls, wss, ucx and inproc need security settings, a transport or the same process; pass a "
+                          "distributed.Client to run_sweep instead)")
     if not (0.0 < timeout <= 3600.0):
         raise ConfigError(f"--connect-timeout must be in (0, 3600] s; got {timeout:g}")
     import logging
     quiet = logging.getLogger("distributed")
     level = quiet.level
+    quiet.setLevel(logging.CRITICAL)
+    try:
+        _probe_scheduler(scheduler, timeout)
+    finally:
+        quiet.setLevel(level)
     quiet.setLevel(logging.CRITICAL)
     try:
         return Client(scheduler, timeout=timeout), True
@@ -545,6 +558,36 @@ def _dask_client(scheduler, timeout: float = 10.0):
         raise ConfigError(f"--scheduler {scheduler!r} is not a usable address: {exc}") from None
     finally:
         quiet.setLevel(level)
+
+
+def _probe_scheduler(address: str, timeout: float) -> None:
+    """Connect to ``address`` and complete Dask's handshake within ``timeout`` s, or raise ConfigError.
+
+    Runs on a private event loop in a thread of its own (the caller may be inside a running loop); the
+    whole exchange is under one deadline, so a silent listener fails in ``timeout`` s, and anything that
+    is not a Dask peer (an HTTP server, random bytes read as a frame length) fails as such.
+    """
+    import asyncio
+    from concurrent.futures import ThreadPoolExecutor
+
+    from distributed.comm import connect
+
+    async def probe():
+        comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout)
+        await comm.close()
+
+    with ThreadPoolExecutor(1) as pool:
+        try:
+            pool.submit(asyncio.run, probe()).result()
+        except (OSError, asyncio.TimeoutError, TimeoutError) as exc:
+            if isinstance(exc, asyncio.TimeoutError) or "Timed out" in str(exc) or "refused" in str(exc).lower():
+                raise ConfigError(f"--scheduler {address}: no Dask scheduler answered within {timeout:g} s "
+                                  f"({type(exc).__name__})") from None
+            raise ConfigError(f"--scheduler {address}: not a Dask scheduler ({type(exc).__name__}: "
+                              f"{str(exc)[:120]})") from None
+        except Exception as exc:  # noqa: BLE001  (a stranger's bytes: MemoryError, a decode error, ...)
+            raise ConfigError(f"--scheduler {address}: not a Dask scheduler (its reply is not Dask's handshake: "
+                              f"{type(exc).__name__})") from None
 
 
 def _as_completed(futures):
