@@ -465,6 +465,29 @@ def test_exact_delay_margin_of_a_sampled_second_order_loop():
     assert all(v["ok"] for v in r["verification"])
 
 
+@pytest.mark.parametrize("K, dt", [(0.5, 0.1), (3.0, 0.05), (0.05, 0.02)])
+def test_crossing_delay_margin_is_exact_and_cheap_for_long_margins(K, dt):
+    """crossing_delay_margin (the fractional-delay loop L_delta, whole samples as z^-k) against the closed loop
+    with the delay line written out here: stable at 0.999 DM, unstable at 1.001 DM -- for 6.5, 25 and 1522
+    samples of margin (the last one a scan of closed-loop spectral radii would not decide: hostile E2/H4)."""
+    from l1sym.analysis.allmargin import crossing_delay_margin
+
+    A, B, C = np.array([[0.0, 1.0], [0.0, -1.0]]), np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]])
+    L, model = sampled_loop_with_delay(A, B, C, K, dt)
+    Phi, _ = _zoh_terms(A, B, dt)
+
+    def delay_loop(delta, channel):  # state [x; u_{k-1}]: u_{k-1} acts on [t_k, t_k + delta)
+        E, G0 = _zoh_terms(A, B, dt - delta)
+        _, Gd = _zoh_terms(A, B, delta)
+        Ad = np.block([[Phi, E @ Gd], [np.zeros((1, 3))]])
+        return Ad, np.vstack([G0, [[1.0]]]), np.hstack([K * C, [[0.0]]]), np.zeros((1, 1)), dt
+
+    dm, ev = crossing_delay_margin(delay_loop, 0, dt)
+    assert ev == "" and dm is not None
+    assert rho(model(0.999 * dm)) < 1 < rho(model(1.001 * dm))
+    assert dm == pytest.approx(allmargin(L)["delay_margin_s"], rel=0.1)  # near PM / omega, not equal to it
+
+
 @pytest.mark.parametrize("law", ["original", "dcgain"])
 def test_exact_delay_margin_of_the_seed_loops(seed, law):
     """The seed (default_config) loops: stable at 0.999 DM, unstable at 1.001 DM of exact input delay, the loop
@@ -635,7 +658,7 @@ def test_inputs_are_checked():
         allmargin(ct.tf([1], [1, 2], True))
     with pytest.raises(LoopTypeError, match="control.StateSpace, control.TransferFunction .* got list"):
         allmargin([1, 2, 3])
-    with pytest.raises(ConfigError, match="delay_model is for discrete loops"):
+    with pytest.raises(ConfigError, match="delay_model and delay_loop are for discrete loops"):
         allmargin(ct.tf([1], [1, 1, 1]), delay_model=lambda tau, ch: np.zeros((1, 1)))
 
 

@@ -41,8 +41,8 @@ from .allmargin import verify_margins as _verify_margins
 from .linearize import LinearLoops
 from ..threads import single_blas_call
 
-__all__ = ["LOOP_BREAKS", "as_engine_loop", "channel_loop", "loop_delay_model", "loop_margins", "verify_margins",
-           "margins_config", "check_break"]
+__all__ = ["LOOP_BREAKS", "as_engine_loop", "channel_loop", "loop_delay_model", "loop_delay_loop", "loop_margins",
+           "verify_margins", "margins_config", "check_break"]
 
 #: ``margins --break``: where the loop is opened, as the JSON's ``loop_break_where`` says it.
 LOOP_BREAKS = {
@@ -94,6 +94,21 @@ def loop_delay_model(loops: LinearLoops):
     return closed
 
 
+def loop_delay_loop(loops: LinearLoops, at: str = "adaptive"):
+    """``delay_loop(delta, channel) -> Loop``: the loop at ``channel`` (the others closed) with ``delta`` s of extra
+    exact input delay there (a fraction of a sample; whole samples are ``z^-k`` at the break), on top of the
+    delay the loops were built with (:meth:`LinearLoops.with_delay`), broken at ``at``."""
+    m = loops.m
+    tau0 = np.broadcast_to(np.asarray(loops.tau, dtype=float), (m,))
+
+    def delayed(delta: float, channel: int) -> Loop:
+        taus = tau0.copy()
+        taus[channel] += delta
+        return channel_loop(loops.with_delay(float(taus[0]) if m == 1 else taus), channel, at)
+
+    return delayed
+
+
 def loop_margins(loops: LinearLoops, *, exact_delay: bool = True, at: str = "adaptive") -> dict[str, Any]:
     """Margins of the loop broken at ``at`` (a key of :data:`LOOP_BREAKS`): per channel, plus the multi-loop disk
     margin.
@@ -102,7 +117,7 @@ def loop_margins(loops: LinearLoops, *, exact_delay: bool = True, at: str = "ada
     ----------
     loops : LinearLoops
     exact_delay : bool
-        ``delay_margin_s`` the exact largest input delay (:func:`loop_delay_model`; default) where the break is
+        ``delay_margin_s`` the exact largest input delay (:func:`loop_delay_loop`; default) where the break is
         at the plant's input, or the frequency-domain ``PM / omega`` (``delay_margin_freq_s`` is reported
         either way).
     at : str
@@ -118,7 +133,7 @@ def loop_margins(loops: LinearLoops, *, exact_delay: bool = True, at: str = "ada
         from .hybrid import hybrid_margins
         return hybrid_margins(loops)
     exact = exact_delay and _exact_delay_here(loops, at)
-    out = allmargin(as_engine_loop(loops, at), delay_model=loop_delay_model(loops) if exact else None)
+    out = allmargin(as_engine_loop(loops, at), delay_loop=loop_delay_loop(loops, at) if exact else None)
     if exact_delay and not exact:
         for c in out.get("channels") or [out]:
             if c.get("delay_margin_method"):

@@ -23,6 +23,10 @@ How each number is made, so that it cannot be fooled:
   plant is known) the delay margin is instead the largest *exact* input delay,
   fractional samples included, that keeps the closed loop stable: a scan of the
   closed-loop spectral radius against delay, then Brent's method to ``DELAY_RTOL``.
+  With ``delay_loop`` (the loop with a fraction of a sample of extra delay) the same
+  exact margin comes from the crossing condition ``z^-k L_delta(e^(j theta)) = -1`` at
+  the crossovers of ``L_delta`` over one sample, at a cost independent of the margin's
+  length (:mod:`l1sym.analysis.allmargin.delay`).
 * **disk margin** (balanced, skew 0): ``alpha = 1 / max |S - 1/2|`` with
   ``S = 1 / (1 + L)``, peak refined between grid points.  For m > 1 the multi-loop disk
   margin is ``alpha = 1 / max mu(S - I/2)`` for simultaneous independent complex
@@ -57,9 +61,11 @@ from .constants import BOUNDARY_TOL, STABLE_TOL, VERIFY_REL
 from .engine import allmargin
 from .loop import Loop, as_loop, boundary_frequencies, disk_from_alpha, freqresp, frequency_grid
 from .mimo import mu_bounds, multiloop_disk_margin
-from .siso import exact_delay_margin, siso_margins
+from .delay import crossing_delay_margin, exact_delay_margin
+from .siso import siso_margins
 from .verify import verify_margins, verify_multiloop_disk
 
 __all__ = ["Loop", "as_loop", "allmargin", "siso_margins", "multiloop_disk_margin", "mu_bounds",
-           "exact_delay_margin", "verify_margins", "verify_multiloop_disk", "frequency_grid", "freqresp",
+           "exact_delay_margin", "crossing_delay_margin", "verify_margins", "verify_multiloop_disk", "frequency_grid",
+           "freqresp",
            "boundary_frequencies", "disk_from_alpha", "STABLE_TOL", "BOUNDARY_TOL", "VERIFY_REL"]

@@ -58,6 +58,14 @@ DELAY_SCAN_SWITCH, DELAY_SCAN_COARSE, DELAY_SCAN_FINE = 0.9, (1.0, 16), (4.0, 64
 #: The scan gives up (delay margin reported as unbounded, with the bound in ``evidence``) past this many times
 #: the frequency-domain margin plus 10 samples.
 DELAY_SCAN_LIMIT = 4.0
+#: ... and takes at most this many eigenvalue problems (each of n + tau/dt states); beyond, the margin is left
+#: undecided with the reason (a slow loop sampled fast has a margin of 1e9 samples: the scan was a 96 GB array).
+DELAY_SCAN_MAX_STEPS = 4096
+#: Exact delay margin from the fractional-delay loop (:func:`l1sym.analysis.allmargin.delay.crossing_delay_margin`):
+#: the crossovers of L_delta at this many fractions of a sample (each a small loop's frequency response), a
+#: step split in halves, at most DELAY_FRACTION_DEPTH times, where a crossover is born or disappears inside
+#: it.  A branch's ``phi / theta`` moves by about one sample over the whole sample, 1/32 per step.
+DELAY_FRACTION_STEPS, DELAY_FRACTION_DEPTH = 32, 20
 #: mu: Osborne balancing sweeps over the grid; grid points whose Osborne bound is optimised further (the rest
 #: keep their Osborne bound, which is an upper bound too); power-iteration steps for the lower bound.
 OSBORNE_SWEEPS, MU_OPT_POINTS, MU_POWER_STEPS = 30, 60, 300

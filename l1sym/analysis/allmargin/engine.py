@@ -17,8 +17,8 @@ from ...threads import single_blas_call
 
 # -- allmargin ---------------------------------------------------------------------------------------------------------
 @single_blas_call
-def allmargin(L, *, verify: bool = False, delay_model: Callable[[float, int], np.ndarray] | None = None
-              ) -> dict[str, Any]:
+def allmargin(L, *, verify: bool = False, delay_model: Callable[[float, int], np.ndarray] | None = None,
+              delay_loop: Callable[[float, int], Any] | None = None) -> dict[str, Any]:
     """Gain, phase, delay and disk margins of a loop in negative unity feedback (MATLAB's allmargin + diskmargin).
 
     Parameters
@@ -33,7 +33,14 @@ def allmargin(L, *, verify: bool = False, delay_model: Callable[[float, int], np
         ``delay_model(tau, channel) -> A_cl``: the discrete closed-loop state matrix with an extra exact input
         delay ``tau`` (s, fractional samples included) at ``channel`` (0-based).  When given, ``delay_margin_s``
         is the largest delay for which the loop stays stable (every delay in ``[0, tau)``), and the
-        frequency-domain ``PM / omega`` is ``delay_margin_freq_s``.
+        frequency-domain ``PM / omega`` is ``delay_margin_freq_s``.  Each trial delay is an eigenvalue problem
+        that grows with it: a margin of more than a few thousand trials is left undecided (``evidence``).
+    delay_loop : callable, optional
+        ``delay_loop(delta, channel) -> loop``: the single-input loop at ``channel`` (the others closed) with an
+        extra fractional input delay ``delta`` in ``[0, dt]`` there.  When given, ``delay_margin_s`` is exact at a
+        cost independent of its length (whole samples are ``z^-k``; see
+        :func:`l1sym.analysis.allmargin.delay.crossing_delay_margin`); ``delay_model`` is then used only by
+        ``verify``.
 
     Returns
     -------
@@ -67,7 +74,7 @@ def allmargin(L, *, verify: bool = False, delay_model: Callable[[float, int], np
     loop = as_loop(L)
     m = loop.m
     if m == 1:
-        out = siso_margins(loop, delay_model=delay_model, channel=0)
+        out = siso_margins(loop, delay_model=delay_model, channel=0, delay_loop=delay_loop)
         if verify:
             out["verification"] = verify_margins(loop, out, delay_model=delay_model)
         return out
@@ -78,7 +85,7 @@ def allmargin(L, *, verify: bool = False, delay_model: Callable[[float, int], np
            ("closed_loop_spectral_radius" if loop.dt else "closed_loop_max_real_part"): meas}
     chans = []
     for i in range(m):
-        c = siso_margins(loop.channel(i), delay_model=delay_model, channel=i)
+        c = siso_margins(loop.channel(i), delay_model=delay_model, channel=i, delay_loop=delay_loop)
         c["channel"] = i
         if verify:
             c["verification"] = verify_margins(loop.channel(i), c, delay_model=delay_model, channel=i)

@@ -10,13 +10,14 @@ from typing import Any
 import numpy as np
 
 from ...errors import ConfigError, DimensionError
-from .constants import BOUNDARY_GAP, DEDUPE_RTOL, DELAY_RTOL, DELAY_SCAN_COARSE, DELAY_SCAN_FINE, DELAY_SCAN_LIMIT, DELAY_SCAN_SWITCH, GAIN_MAX, GAIN_MIN, MAG_NOISE, NYQUIST_SCAN_SAMPLES, PHASE_NOISE, _KEYS
-from .loop import _refine_peak, _segment_ids, _sign_roots, _wrap_deg, as_loop, boundary_frequencies, disk_from_alpha, freqresp, frequency_grid, is_stable, is_unstable, stability_measure
+from .constants import DEDUPE_RTOL, GAIN_MAX, GAIN_MIN, NYQUIST_SCAN_SAMPLES, PHASE_NOISE, _KEYS
+from .delay import crossing_delay_margin, exact_delay_margin, gain_crossings, loop_response
+from .loop import _refine_peak, _sign_roots, _wrap_deg, as_loop, boundary_frequencies, disk_from_alpha, is_stable, is_unstable, stability_measure
 
 
 # -- single-input margins -------------------------------------------------------------------------------------------
 def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
-                 omega: np.ndarray | None = None) -> dict[str, Any]:
+                 omega: np.ndarray | None = None, delay_loop: Callable | None = None) -> dict[str, Any]:
     """All margins of one single-input loop (see the module docstring for the methods).
 
     Parameters
@@ -26,9 +27,13 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
         ``delay_model(tau, channel) -> A_cl`` of the closed loop with an extra exact input delay ``tau`` at
         ``channel`` (discrete loops); makes ``delay_margin_s`` the exact largest stable delay.
     channel : int
-        Passed to ``delay_model``.
+        Passed to ``delay_model`` and ``delay_loop``.
     omega : array, optional
         The frequency grid (default :func:`frequency_grid`).
+    delay_loop : callable, optional
+        ``delay_loop(delta, channel) -> loop``: this loop with an extra fractional input delay ``delta`` in
+        ``[0, dt]`` at ``channel``; makes ``delay_margin_s`` exact at a cost independent of its length
+        (:func:`l1sym.analysis.allmargin.delay.crossing_delay_margin`; preferred over ``delay_model``).
 
     Returns
     -------
@@ -58,21 +63,8 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
                            "unstable loop are meaningless and are not reported")
         return out
     notes: list[str] = []
-    w = frequency_grid(loop) if omega is None else np.asarray(omega, dtype=float)
-    L = freqresp(loop, w, fast=True)[:, 0, 0]
-    fin = np.isfinite(L)  # a grid point numerically on a pole carries no information
-    w, L = w[fin], L[fin]
-    seg = _segment_ids(w, bf)
-    one = lambda t: complex(freqresp(loop, [t])[0, 0, 0])  # noqa: E731
-    ends = []  # exact ends: omega = 0 and pi/dt (discrete) or inf (continuous), unless a pole sits there
-    if not np.any(bf == 0.0):
-        ends.append(0.0)
-    if dt:
-        if not np.any(np.abs(bf - math.pi / dt) <= BOUNDARY_GAP * math.pi / dt):
-            ends.append(math.pi / dt)
-    else:
-        ends.append(math.inf)
-    L_end = {e: one(e) for e in ends}
+    r = loop_response(loop, omega)
+    w, L, seg, one, L_end = r["w"], r["L"], r["seg"], r["one"], r["ends"]
 
     # -- gain margins ------------------------------------------------------------------------------------------
     phase_x = _sign_roots(lambda t: one(t).imag, w, L.imag, seg, PHASE_NOISE * np.abs(L))
@@ -124,11 +116,7 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
             and abs(-1.0 / re - upper) <= 1e-9 * upper]
 
     # -- gain crossovers: phase and delay margins --------------------------------------------------------------
-    mag = lambda t: abs(one(t)) - 1.0  # noqa: E731
-    gx = _sign_roots(mag, w, np.abs(L) - 1.0, seg, np.full(w.size, MAG_NOISE))
-    # an exact end where |L| = 1 to rounding is a crossover no sign change shows (MATLAB reports PM there)
-    gx = sorted(gx + [e for e, v in L_end.items() if abs(abs(v) - 1.0) <= MAG_NOISE and np.isfinite(e)] +
-                [e for e, v in L_end.items() if abs(abs(v) - 1.0) <= MAG_NOISE and not np.isfinite(e)])
+    gx = gain_crossings(r)  # with an exact end where |L| = 1 to rounding (MATLAB reports PM there)
     gcs = []
     for t in gx:
         v = one(t)
@@ -158,10 +146,16 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
             txt += (f": the loop is unstable with {first} whole sample(s) of delay, less than PM / omega = "
                     f"{dm_freq / dt:.4g} samples (the frequency-domain delay margin is not conservative here)")
         notes.append(txt)
-    if delay_model is not None:
-        if not dt:
-            raise ConfigError("delay_model is for discrete loops (a closed-loop state matrix per delay); a continuous "
-                              "loop's delay margin PM / omega is already exact")
+    if (delay_model is not None or delay_loop is not None) and not dt:
+        raise ConfigError("delay_model and delay_loop are for discrete loops (a closed-loop state matrix or a loop "
+                          "per delay); a continuous loop's delay margin PM / omega is already exact")
+    if delay_loop is not None:
+        dm, ev = crossing_delay_margin(delay_loop, channel, dt)
+        method = ("exact input delay (delay_loop): the first tau = k dt + delta at which z^-k L_delta puts a "
+                  "closed-loop pole on the unit circle")
+        if ev:
+            notes.append(ev)
+    elif delay_model is not None:
         dm, ev = exact_delay_margin(delay_model, channel, dt, dm_freq)
         method = "exact input delay (delay_model): largest tau with the closed loop stable on [0, tau)"
         if ev:
@@ -201,48 +195,3 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
         out["delay_margin_samples"] = dm / dt if dm is not None else None
     out["evidence"] = "; ".join(notes)
     return out
-
-
-# -- exact delay margin ------------------------------------------------------------------------------------------------
-def exact_delay_margin(delay_model: Callable[[float, int], np.ndarray], channel: int, dt: float,
-                       guess: float | None) -> tuple[float | None, str]:
-    """Largest extra input delay ``tau`` at ``channel`` for which ``delay_model(t, channel)`` is stable for every
-    ``t`` in ``[0, tau)``: a scan of the spectral radius from 0, then Brent's method to DELAY_RTOL.
-
-    Parameters
-    ----------
-    delay_model : callable ``(tau, channel) -> A_cl`` (discrete closed-loop state matrix)
-    channel : int
-    dt : float
-        Sampling time, s.
-    guess : float or None
-        The frequency-domain margin PM / omega (sets the scan step); None: no gain crossover.
-
-    Returns
-    -------
-    (tau or None, evidence)
-        None when no delay up to the scan limit destabilises the loop (the limit is in ``evidence``).
-    """
-    from scipy.optimize import brentq  # lazy: `import l1sym` stays light
-    def rho(tau: float) -> float:
-        A = np.asarray(delay_model(float(tau), channel))
-        return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
-
-    if guess is None or not np.isfinite(guess):
-        return None, "no gain crossover: no delay can put L on -1 (|L| never equals 1)"
-    h_c = min(dt / DELAY_SCAN_COARSE[0], guess / DELAY_SCAN_COARSE[1])
-    h_f = min(dt / DELAY_SCAN_FINE[0], guess / DELAY_SCAN_FINE[1])
-    limit = DELAY_SCAN_LIMIT * guess + 10 * dt
-    if rho(0.0) >= 1.0:
-        return 0.0, "the closed loop of delay_model is not stable at zero extra delay"
-    coarse = np.arange(1, int(DELAY_SCAN_SWITCH * guess / h_c) + 1) * h_c
-    start = coarse[-1] if coarse.size else 0.0
-    fine = start + np.arange(1, int((limit - start) / h_f) + 2) * h_f
-    t_prev = 0.0
-    for t in np.concatenate([coarse, fine]):
-        if rho(t) >= 1.0:
-            tau = brentq(lambda x: rho(x) - 1.0, t_prev, float(t), xtol=1e-300, rtol=DELAY_RTOL, maxiter=300)
-            return float(tau), ""
-        t_prev = float(t)
-    h = h_f
-    return None, f"stable for every extra delay scanned up to {limit:.6g} s (steps of {h:.3g} s)"

@@ -1,0 +1,242 @@
+"""Exact delay margins of a discrete loop whose continuous plant is known, and the gain crossovers they use.
+
+Part of the margin engine :mod:`l1sym.analysis.allmargin` (methods and references there).
+
+An extra input delay ``tau = k dt + delta`` (``k`` whole samples, ``0 <= delta < dt``) at the loop's break point
+turns the loop into ``z^-k L_delta(z)``, where ``L_delta`` is the loop with the fractional delay ``delta`` only (the
+plant sampled again by the modified z-transform; ``L_dt = z^-1 L_0``).  A closed-loop pole reaches the unit circle
+at ``z = e^(j theta)`` exactly when ``e^(-j theta k) L_delta(e^(j theta)) = -1``: at a gain crossover ``theta`` of
+``L_delta`` (``|L_delta| = 1``) whose phase to -1, ``phi = arg(-L_delta)``, satisfies ``theta k = phi + 2 pi n``.
+So the first destabilising delay is found from the crossovers of ``L_delta`` for ``delta`` in one sample
+(:func:`crossing_delay_margin`): the work does not grow with the margin's length in samples -- a scan of the
+closed loop's spectral radius does (a delay line of ``tau / dt`` states per trial delay, a trial per fraction
+of a sample: hours and a 96 GB allocation for a slow loop sampled fast).  DC (``theta = 0``) is unchanged by a
+delay; the Nyquist end (``theta = pi``, ``L_delta(-1)`` real) is a crossing where ``(-1)^k L_delta(-1) = -1``.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .constants import (BOUNDARY_GAP, DELAY_FRACTION_DEPTH, DELAY_FRACTION_STEPS, DELAY_RTOL, DELAY_SCAN_COARSE,
+                        DELAY_SCAN_FINE, DELAY_SCAN_LIMIT, DELAY_SCAN_MAX_STEPS, DELAY_SCAN_SWITCH, MAG_NOISE)
+from .loop import _segment_ids, _sign_roots, as_loop, boundary_frequencies, freqresp, frequency_grid
+
+__all__ = ["loop_response", "gain_crossings", "crossing_delay_margin", "exact_delay_margin"]
+
+
+def loop_response(loop, omega: np.ndarray | None = None) -> dict[str, Any]:
+    """``L`` of a single-input loop on its frequency grid: ``w``, ``L`` (finite points only), ``seg`` (segments
+    between boundary poles), ``one`` (``L`` at one frequency), ``ends`` (``{omega: L}`` at 0 and pi/dt or inf,
+    unless a pole sits there) and ``bf`` (boundary-pole frequencies)."""
+    loop = as_loop(loop)
+    dt = loop.dt
+    bf, _ = boundary_frequencies(loop)
+    w = frequency_grid(loop) if omega is None else np.asarray(omega, dtype=float)
+    L = freqresp(loop, w, fast=True)[:, 0, 0]
+    fin = np.isfinite(L)  # a grid point numerically on a pole carries no information
+    w, L = w[fin], L[fin]
+
+    def one(t: float) -> complex:
+        return complex(freqresp(loop, [t])[0, 0, 0])
+    ends = []
+    if not np.any(bf == 0.0):
+        ends.append(0.0)
+    if dt:
+        if not np.any(np.abs(bf - math.pi / dt) <= BOUNDARY_GAP * math.pi / dt):
+            ends.append(math.pi / dt)
+    else:
+        ends.append(math.inf)
+    return {"w": w, "L": L, "seg": _segment_ids(w, bf), "one": one, "ends": {e: one(e) for e in ends}, "bf": bf}
+
+
+def gain_crossings(r: dict[str, Any]) -> list[float]:
+    """Frequencies (rad/s) where ``|L| = 1``, from :func:`loop_response`: sign changes of ``|L| - 1`` refined by
+    Brent's method, plus an exact end where ``|L| = 1`` to rounding (a crossover no sign change shows)."""
+    one = r["one"]
+    gx = _sign_roots(lambda t: abs(one(t)) - 1.0, r["w"], np.abs(r["L"]) - 1.0, r["seg"],
+                     np.full(r["w"].size, MAG_NOISE))
+    ends = [e for e, v in r["ends"].items() if abs(abs(v) - 1.0) <= MAG_NOISE]
+    return sorted(gx + [e for e in ends if np.isfinite(e)]) + [e for e in ends if not np.isfinite(e)]
+
+
+# -- exact delay margin from the fractional-delay loop ----------------------------------------------------------------
+def _crossovers(delay_loop: Callable, delta: float, channel: int, dt: float) -> dict[str, Any]:
+    """Crossovers of ``L_delta`` inside (0, pi): ``theta`` (rad per sample) and ``phi = arg(-L)`` in [0, 2 pi);
+    and ``L_delta(-1)`` (real) when no pole sits at the Nyquist frequency."""
+    r = loop_response(delay_loop(float(delta), channel))
+    th = np.array([t * dt for t in gain_crossings(r) if 0.0 < t < math.pi / dt])
+    phi = np.array([np.angle(-r["one"](t / dt)) % (2 * math.pi) for t in th])
+    nyq = r["ends"].get(math.pi / dt)
+    return {"delta": float(delta), "theta": th, "phi": phi, "nyquist": None if nyq is None else float(nyq.real)}
+
+
+def _pair(a: dict, b: dict) -> list[tuple[int, int]] | None:
+    """Crossovers of two neighbouring fractions matched one to one (nearest theta), or None when their counts
+    differ or a match is ambiguous (a crossover born or gone between them: the step is split)."""
+    ta, tb = a["theta"], b["theta"]
+    if ta.size != tb.size:
+        return None
+    if ta.size == 0:
+        return []
+    gap = np.min(np.diff(np.concatenate([[0.0], np.sort(ta), [math.pi]])))
+    if np.max(np.abs(np.sort(ta) - np.sort(tb))) > 0.25 * gap:
+        return None
+    ia, ib = np.argsort(ta), np.argsort(tb)
+    return list(zip(ia.tolist(), ib.tolist()))
+
+
+def _branch_candidates(a: dict, b: dict, i: int, j: int, dt: float) -> list[tuple[float, int, int]]:
+    """``(tau estimate, k, n)`` where ``(phi + 2 pi n) / theta`` passes the whole number ``k >= 0`` between two
+    fractions, on one crossover branch (``phi`` unwrapped along it)."""
+    ta, pa, tb = a["theta"][i], a["phi"][i], b["theta"][j]
+    pb = b["phi"][j] + 2 * math.pi * round((a["phi"][i] - b["phi"][j]) / (2 * math.pi))
+    out = []
+    for n in (-1, 0, 1):
+        ra, rb = (pa + 2 * math.pi * n) / ta, (pb + 2 * math.pi * n) / tb
+        lo, hi = min(ra, rb), max(ra, rb)
+        for k in range(max(0, math.ceil(lo)), math.floor(hi) + 1):
+            f = 0.5 if ra == rb else (k - ra) / (rb - ra)
+            out.append((k * dt + a["delta"] + f * (b["delta"] - a["delta"]), k, n))
+    return out
+
+
+def _nyquist_candidates(a: dict, b: dict, dt: float) -> list[tuple[float, int, int]]:
+    """``(tau estimate, k, -1)`` where ``(-1)^k L_delta(-1) = -1`` between two fractions (k = 0 or 1: the
+    smallest whole number of that parity)."""
+    if a["nyquist"] is None or b["nyquist"] is None:
+        return []
+    out = []
+    for k, target in ((0, -1.0), (1, 1.0)):
+        fa, fb = a["nyquist"] - target, b["nyquist"] - target
+        if fa * fb <= 0 and fa != fb:
+            out.append((k * dt + a["delta"] + fa / (fa - fb) * (b["delta"] - a["delta"]), k, -1))
+    return out
+
+
+def _refine(delay_loop, channel: int, dt: float, a: dict, b: dict, k: int, n: int, theta0: float | None) -> float:
+    """The fraction in ``[a, b]`` where the crossing condition holds exactly (Brent's method), as a delay."""
+    from scipy.optimize import brentq
+
+    def g(delta: float) -> float:
+        c = _crossovers(delay_loop, delta, channel, dt)
+        if theta0 is None:  # the Nyquist end
+            return math.nan if c["nyquist"] is None else c["nyquist"] - (-1.0 if k == 0 else 1.0)
+        if c["theta"].size == 0:
+            return math.nan
+        i = int(np.argmin(np.abs(c["theta"] - theta0)))
+        phi = c["phi"][i] + 2 * math.pi * round((phi0 - c["phi"][i]) / (2 * math.pi))
+        return c["theta"][i] * k - phi - 2 * math.pi * n
+
+    phi0 = 0.0 if theta0 is None else float(a["phi"][int(np.argmin(np.abs(a["theta"] - theta0)))])
+    ga, gb = g(a["delta"]), g(b["delta"])
+    if not (np.isfinite(ga) and np.isfinite(gb)) or ga * gb > 0:
+        return k * dt + b["delta"]  # no clean bracket (a branch turning at the step's end): the step's end
+    if ga == 0:
+        return k * dt + a["delta"]
+    if gb == 0:
+        return k * dt + b["delta"]
+    x = brentq(g, a["delta"], b["delta"], xtol=1e-15 * dt, rtol=DELAY_RTOL, maxiter=100)
+    return k * dt + float(x)
+
+
+def crossing_delay_margin(delay_loop: Callable[[float, int], Any], channel: int, dt: float) -> tuple[float | None, str]:
+    """Largest extra input delay at ``channel`` that keeps the loop stable, from the crossing condition (see the
+    module docstring); the loop must be stable with no extra delay.
+
+    Parameters
+    ----------
+    delay_loop : callable ``(delta, channel) -> loop``
+        The single-input loop at ``channel`` (the other channels closed) with an extra fractional input delay
+        ``delta`` in ``[0, dt]`` at that channel (anything :func:`as_loop` takes).
+    channel : int
+    dt : float
+        Sampling time, s.
+
+    Returns
+    -------
+    (tau or None, evidence)
+        None when no delay destabilises the loop (``L_delta`` has no gain crossover for any fraction and the
+        Nyquist end never reaches the critical point).
+    """
+    grid = [_crossovers(delay_loop, d, channel, dt) for d in np.linspace(0.0, dt, DELAY_FRACTION_STEPS + 1)]
+    found: list[tuple[float, dict, dict, int, int, float | None]] = []
+    stack = list(zip(grid[:-1], grid[1:], [0] * DELAY_FRACTION_STEPS))
+    while stack:
+        a, b, depth = stack.pop()
+        pairs = _pair(a, b)
+        if pairs is None and depth < DELAY_FRACTION_DEPTH:  # a crossover born or gone inside: split the step
+            mid = _crossovers(delay_loop, 0.5 * (a["delta"] + b["delta"]), channel, dt)
+            stack += [(a, mid, depth + 1), (mid, b, depth + 1)]
+            continue
+        if pairs is None:  # unresolved at the finest step: every branch of either end, conservatively
+            pairs = [(i, int(np.argmin(np.abs(b["theta"] - a["theta"][i])))) for i in range(a["theta"].size)] \
+                if b["theta"].size else []
+        for i, j in pairs:
+            found += [(t, a, b, k, n, float(a["theta"][i])) for t, k, n in _branch_candidates(a, b, i, j, dt)]
+        found += [(t, a, b, k, n, None) for t, k, n in _nyquist_candidates(a, b, dt)]
+    if not found:
+        return None, ("no extra delay destabilises the loop: L with any fraction of a sample of delay has no gain "
+                      "crossover that a whole number of samples puts on -1, and the Nyquist end stays clear")
+    found.sort(key=lambda c: c[0])
+    best = found[0][0]
+    near = [c for c in found if c[0] <= best + dt / DELAY_FRACTION_STEPS]
+    taus = [_refine(delay_loop, channel, dt, a, b, k, n, th) for _, a, b, k, n, th in near]
+    return float(min(taus)), ""
+
+
+# -- exact delay margin from closed-loop state matrices ---------------------------------------------------------------
+def exact_delay_margin(delay_model: Callable[[float, int], np.ndarray], channel: int, dt: float,
+                       guess: float | None) -> tuple[float | None, str]:
+    """Largest extra input delay ``tau`` at ``channel`` for which ``delay_model(t, channel)`` is stable for every
+    ``t`` in ``[0, tau)``: a scan of the spectral radius from 0, then Brent's method to DELAY_RTOL.
+
+    Each trial is an eigenvalue problem that grows with the delay; the scan takes at most
+    :data:`DELAY_SCAN_MAX_STEPS` trials (beyond, the margin is not decided and ``evidence`` says so).  With the
+    fractional-delay loop at hand, :func:`crossing_delay_margin` decides any margin at a cost independent of it.
+
+    Parameters
+    ----------
+    delay_model : callable ``(tau, channel) -> A_cl`` (discrete closed-loop state matrix)
+    channel : int
+    dt : float
+        Sampling time, s.
+    guess : float or None
+        The frequency-domain margin PM / omega (sets the scan step); None: no gain crossover.
+
+    Returns
+    -------
+    (tau or None, evidence)
+        None when no delay up to the scan limit destabilises the loop (the limit is in ``evidence``).
+    """
+    from scipy.optimize import brentq  # lazy: `import l1sym` stays light
+
+    def rho(tau: float) -> float:
+        A = np.asarray(delay_model(float(tau), channel))
+        return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+
+    if guess is None or not np.isfinite(guess):
+        return None, "no gain crossover: no delay can put L on -1 (|L| never equals 1)"
+    h_c = min(dt / DELAY_SCAN_COARSE[0], guess / DELAY_SCAN_COARSE[1])
+    h_f = min(dt / DELAY_SCAN_FINE[0], guess / DELAY_SCAN_FINE[1])
+    limit = DELAY_SCAN_LIMIT * guess + 10 * dt
+    if rho(0.0) >= 1.0:
+        return 0.0, "the closed loop of delay_model is not stable at zero extra delay"
+    n_coarse = int(DELAY_SCAN_SWITCH * guess / h_c)
+    start = n_coarse * h_c
+    n_fine = int((limit - start) / h_f) + 1
+    if n_coarse + n_fine > DELAY_SCAN_MAX_STEPS:
+        return None, (f"not decided: the scan would take {n_coarse + n_fine:.3g} eigenvalue problems (limit "
+                      f"{DELAY_SCAN_MAX_STEPS}) for a margin of about {guess / dt:.3g} samples; the frequency-domain "
+                      "margin is delay_margin_freq_s")
+    t_prev = 0.0
+    for i in range(1, n_coarse + n_fine + 1):
+        t = i * h_c if i <= n_coarse else start + (i - n_coarse) * h_f
+        if rho(t) >= 1.0:
+            tau = brentq(lambda x: rho(x) - 1.0, t_prev, float(t), xtol=1e-300, rtol=DELAY_RTOL, maxiter=300)
+            return float(tau), ""
+        t_prev = float(t)
+    return None, f"stable for every extra delay scanned up to {limit:.6g} s (steps of {h_f:.3g} s)"
