@@ -18,9 +18,11 @@ margin, multi-loop structured disk margin for m > 1; see that module for the met
 What is L1-specific stays here:
 
 * building the loops from a config, and the consistency checks (:func:`margins_config`);
-* the exact delay margin: the plant is known in continuous time, so :func:`loop_delay_model` rebuilds the
-  sampled plant with an extra exact input delay (fractional samples by the modified z-transform, one channel
-  at a time for m > 1) and ``delay_margin_s`` is the largest delay the closed loop tolerates;
+* the exact delay margin: the plant is known in continuous time, so :func:`loop_delay_loop` rebuilds the
+  sampled plant with an extra fraction of a sample of input delay (the modified z-transform, one channel at a
+  time for m > 1; whole samples are ``z^-k`` at the break) and ``delay_margin_s`` is the largest delay the
+  closed loop tolerates (:func:`l1sym.analysis.allmargin.crossing_delay_margin`); :func:`loop_delay_model`
+  (the closed loop at any delay) is the verification's second method;
   ``delay_margin_freq_s`` is the frequency-domain ``PM / omega`` beside it;
 * :func:`verify_margins`, the second-method checks, with that delay model;
 * the requirement verdicts (:mod:`l1sym.analysis.requirements`) per law and channel.
