@@ -515,6 +515,45 @@ for _what, _argv, _files, _message in [
 ]:
     case(f"flight: {_what}", _argv, _message, _files)
 
+# -- hostile round 2 (/work/notes/hostile/findings.md) ---------------------------------------------------------------
+for _what, _tables, _message in [  # W5: an expression meets the range a plain number of its field meets
+    ("f2 an expression of 1e300", {"uncertainty": {"f2": "1e300 + 0*t"}},
+     r"uncertainty.f2 is 1e\+300 at t = 0 s \(at the initial state\): beyond its range \[0, 1e\+06\]"),
+    ("f1 beyond its range at t = 3", {"uncertainty": {"f1": "1e7 * step(t - 3)"}},
+     r"uncertainty.f1 is 1e\+07 at t = 3 s"),
+    ("input_gain an expression of 1e300", {"uncertainty": {"input_gain": "1e300 + 0*t"}},
+     r"uncertainty.input_gain is 1e\+300 at t = 0 s: beyond its range \[0, 1000\]"),
+    ("actuator_gain an expression of -1e4", {"plant": _AP, "uncertainty": {"actuator_gain": "-1e4 + 0*t"}},
+     r"uncertainty.actuator_gain is -10000 at t = 0 s: beyond its range \[0, 1000\]"),
+    ("reference an expression of 1e300", {"reference": {"signal": "1e300 + 0*t"}},
+     r"reference.signal \(times reference.amplitude\) is 1e\+300 at t = 0 s: beyond its range \[0, 1e\+06\]"),
+    # E2, H4: a delay line longer than the loop can hold, refused up front with the estimate
+    ("input delay of 50 s", {"uncertainty": {"input_delay": 50.0}, "simulation": {"t_final": 60.0}},
+     r"uncertainty.input_delay \(50 s\) needs a delay line of 50000 samples at Ts = 0.001 s, more than the limit "
+     r"of 512 .*: shorten the delay to <= 0.512 s or raise Ts"),
+]:
+    case(f"round 2: {_what}", ["simulate", "config.toml", "--json", "s.json"], _message,
+         {"config.toml": cfg(**_tables)}, api="simulate")
+case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
+     {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
+case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",
+     {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="margins")
+for _what, _files, _message in [
+    ("a random delay of 1000 s (H3)", {"spec.toml": 'laws = ["dcgain"]\ndraws = 2\nt_final = 1100.0\n[random]\n'
+                                                     'input_delay = {uniform = [999.0, 1000.0]}\n'},
+     r"random.input_delay \(99\d.\d+ s\) needs a delay line of \d+ samples at Ts = 0.001 s, more than the limit"),
+    ("t_final shorter than one sample (W4)", {"spec.toml": 'laws = ["dcgain"]\ndraws = 2\nt_final = 0.0005\n'},
+     r"the sweep's t_final \(0.0005 s\) must cover at least one sample period \(Ts = 0.001 s\)"),
+    ("a grid Ts longer than the run (W4)", {"spec.toml": 'laws = ["dcgain"]\ndraws = 2\nt_final = 1.0\n[grid]\nTs = [5.0]\n'},
+     r"the sweep's t_final \(1 s\) must cover at least one sample period \(Ts = 5 s\)"),
+    ("x0 of the wrong length (E5)", {"config.toml": cfg(simulation={"x0": [0.0, 0.0, 0.0]}), "spec.toml": SPEC},
+     r"simulation.x0 must have 2 entries; got shape \(3,\)"),
+    ("f2 an expression of 1e300 (W5)", {"config.toml": cfg(uncertainty={"f2": "1e300 + 0*t"}), "spec.toml": SPEC},
+     r"uncertainty.f2 is 1e\+300 at t = 0 s"),
+]:
+    case(f"round 2: sweep, {_what}", ["sweep"] + (["config.toml"] if "config.toml" in _files else [])
+         + ["--spec", "spec.toml", "--executor", "serial", "--quiet", "--json", "w.json"], _message, _files)
+
 
 def test_the_catalogue_is_big_enough_and_named_once():
     names = [c[0] for c in CASES]

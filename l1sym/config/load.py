@@ -19,7 +19,8 @@ from .tables import (BACKENDS, BASELINES, INTEGRATORS, CheckConfig, Config, Cont
                      ReferenceConfig, RequirementsConfig, ScheduleConfig, SimulationConfig, Signal, UncertaintyConfig,
                      UnmodelledConfig, law_names)
 from .names import check_labels, check_units, plant_names
-from .values import RANGES, ConfigTypeError, as_count, as_matrix, as_number, as_positive, check_choice, check_keys
+from .values import (RANGES, ConfigTypeError, as_count, as_matrix, as_number, as_positive, check_choice, check_delay_line,
+                     check_keys)
 
 __all__ = ["load_config", "loads_config", "default_config", "config_from_dict", "seed_config_text", "check_run_length"]
 
@@ -109,6 +110,7 @@ def config_from_dict(data: dict[str, Any], *, source: str = "config") -> Config:
     reference = _reference_table(data.get("reference", {}))
     simulation = _simulation_table(data.get("simulation", {}))
     check_run_length(simulation.t_final, controller.Ts)
+    check_delay_line(uncertainty.input_delay, controller.Ts)
     check = _check_table(data.get("check", {}))
     schedule = _schedule_table(data["schedule"], plant) if "schedule" in data else None
     requirements = _requirements_table(data.get("requirements", {}))

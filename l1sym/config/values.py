@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import ConfigError, DimensionError
 
 __all__ = ["as_matrix", "as_vector", "as_positive", "as_number", "as_count", "check_choice", "check_keys", "check_real",
-           "Range", "RANGES", "in_range", "ConfigTypeError"]
+           "Range", "RANGES", "in_range", "ConfigTypeError", "MAX_DELAY_LAGS", "check_delay_line"]
 
 
 class ConfigTypeError(ConfigError, TypeError):
@@ -87,6 +87,23 @@ def in_range(value: float, name: str, key: str | None = None) -> float:
     if bad:
         raise ConfigError(f"{name} must be in {r.text()} ({r.why}); got {value:g}")
     return value
+
+
+#: Past samples an input delay's delay line may hold.  The simulator carries them as loop states and check and
+#: margins as states of the sampled plant: measured on the short-period case (Ts = 2 ms), 500 lags took check 18 s
+#: (its eigenvalue problems are dense in n + lags), 2500 lags a 3500-sample simulate 29 s, 5000 lags over 200 s
+#: and 2.5 GB, 25 000 lags more memory than the machine has (hostile E2, H3, H4).
+MAX_DELAY_LAGS = 512
+
+
+def check_delay_line(tau: float, Ts: float, name: str = "uncertainty.input_delay") -> None:
+    """Refuse an input delay ``tau`` (s) whose delay line at the sample time ``Ts`` needs more than
+    :data:`MAX_DELAY_LAGS` past samples, with the estimate and the way out."""
+    lags = math.ceil(tau / Ts - 1e-9) if tau > 0 else 0
+    if lags > MAX_DELAY_LAGS:
+        raise ConfigError(f"{name} ({tau:g} s) needs a delay line of {lags} samples at Ts = {Ts:g} s, more than the "
+                          f"limit of {MAX_DELAY_LAGS} (every lag is a state of the loop): shorten the delay to "
+                          f"<= {MAX_DELAY_LAGS * Ts:g} s or raise Ts")
 
 
 def _describe(value: Any, limit: int = 80) -> str:

@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ConfigError, DimensionError
-from ..config.values import as_matrix, as_vector
+from ..config.values import RANGES, as_matrix, as_vector
 from ..config.load import ReferenceConfig, UncertaintyConfig
 from ..config.expressions import parse_expression
 from ..design.model import DesignModel
@@ -158,21 +158,40 @@ def _blocks(samples: int, Ts: float):
         yield s, np.arange(s, min(s + _SCAN, samples)) * Ts
 
 
-def _first_bad_time(f: ca.Function, samples: int, Ts: float, x0: np.ndarray) -> float | None:
+def _first_bad(f: ca.Function, samples: int, Ts: float, x0: np.ndarray, limit: float
+               ) -> tuple[float, float] | None:
+    """``(t, value)`` at the first sample time where an entry of ``f(t, x0)`` is not finite or beyond ``limit``
+    in magnitude; None when there is none."""
     mapped: dict[int, ca.Function] = {}  # one map per block length (the last block is shorter)
     for _, tt in _blocks(samples, Ts):
         fm = mapped.setdefault(tt.size, f.map(tt.size)) if tt.size not in mapped else mapped[tt.size]
         vals = np.asarray(fm(tt.reshape(1, -1), np.tile(x0[:, None], (1, tt.size))))
-        bad = ~np.isfinite(vals).all(axis=0)
+        ok = np.abs(vals) <= limit  # NaN compares False
+        bad = ~ok.all(axis=0)
         if bad.any():
-            return float(tt[int(np.argmax(bad))])
+            i = int(np.argmax(bad))
+            return float(tt[i]), float(vals[~ok[:, i], i][0])
     return None
+
+
+def _refuse(name: str, found: tuple[float, float] | None, key: str | None, where: str = "") -> None:
+    """The one-line refusal of an expression that is not finite, or beyond its field's range (``key`` of
+    :data:`~l1sym.config.values.RANGES`: the bound a plain number of that field meets), at a sample time."""
+    if found is None:
+        return
+    t, v = found
+    if not np.isfinite(v):
+        raise ConfigError(f"{name} is not finite at t = {t:g} s{where}: give an expression defined at every sample")
+    r = RANGES[key]
+    raise ConfigError(f"{name} is {v:.6g} at t = {t:g} s{where}: beyond its range {r.text()} ({r.why}), the bound "
+                      "a number in that field meets")
 
 
 def check_signals(config, plant, samples: int, Ts: float) -> None:
     """Refuse a reference, uncertainty, gain or schedule expression that is not finite at a sample time (at
-    ``x0``), and a schedule p(t) that leaves its design's range during the run (block by block: the run's
-    times are never held at once).
+    ``x0``) or leaves the range a plain number of its field must keep (:data:`~l1sym.config.values.RANGES`),
+    and a schedule p(t) that leaves its design's range during the run (block by block: the run's times are
+    never held at once).
 
     Raises
     ------
@@ -180,18 +199,21 @@ def check_signals(config, plant, samples: int, Ts: float) -> None:
         Naming the field and the first time it fails.
     """
     r_of = reference_function(config.reference, plant.m)
+    r_max = RANGES["reference.amplitude"].hi
     for _, tt in _blocks(samples, Ts):  # raises naming the first time the reference is not finite
-        r_of(tt)
+        rk = r_of(tt)
+        big = np.nonzero(~(np.abs(rk) <= r_max).all(axis=1))[0]
+        if big.size:
+            v = rk[big[0]][~(np.abs(rk[big[0]]) <= r_max)][0]
+            _refuse("reference.signal (times reference.amplitude)", (float(tt[big[0]]), float(v)), "reference.amplitude")
     unc = plant.uncertainty
     x0 = plant.trim if config.simulation.x0 is None else as_vector(config.simulation.x0, "simulation.x0", plant.n,
                                                                       broadcast=False)
     for name, f in (("uncertainty.f1", unc.f1), ("uncertainty.f2", unc.f2)):
         if f.size1_out(0) == 0:
             continue
-        bad = _first_bad_time(f, samples if _depends_on_t(f) else 1, Ts, x0)
-        if bad is not None:
-            raise ConfigError(f"{name} is not finite at t = {bad:g} s (at the initial state): give an expression "
-                              "defined at every sample")
+        found = _first_bad(f, samples if _depends_on_t(f) else 1, Ts, x0, RANGES[name].hi)
+        _refuse(name, found, name, " (at the initial state)")
     tx = ca.SX.sym("x", plant.n)
     for name, g in (("uncertainty.input_gain", unc.Lambda_t), ("uncertainty.actuator_gain", unc.actuator_t),
                     ("schedule.p", plant.p_of_t)):
@@ -199,9 +221,8 @@ def check_signals(config, plant, samples: int, Ts: float) -> None:
             continue
         ts = ca.SX.sym("t")
         f = ca.Function("g", [ts, tx], [ca.vec(g(ts))])
-        bad = _first_bad_time(f, samples, Ts, x0)
-        if bad is not None:
-            raise ConfigError(f"{name} is not finite at t = {bad:g} s: give an expression defined at every sample")
+        key = name if name in RANGES else None  # schedule.p: its design's range, below
+        _refuse(name, _first_bad(f, samples, Ts, x0, RANGES[key].hi if key else np.inf), key)
     if plant.scheduled:
         lo, hi = plant.design.p_range
         for s, tt in _blocks(samples, Ts):

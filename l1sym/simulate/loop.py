@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..config.values import check_choice
+from ..config.values import check_choice, check_delay_line
 from ..errors import ConfigError
 from ..plant.sampling import default_substeps, delay_lags, delayed_zoh, integrator_step, split_delay
 from ..plant.true_plant import TruePlant
@@ -121,6 +121,7 @@ def loop_function(plant: TruePlant, controller: Controller, *, integrator: str =
     mode, reason = choose_integrator(plant, integrator)
     if per_run and mode == "exact-zoh" and plant.forcing_varies:  # a run's data hold a constant forcing only
         mode, reason = "rk4", "the forcing varies in t, and each run's exact data hold a constant one: fixed-step RK4"
+    check_delay_line(float(np.max(plant.tau)), Ts, "the plant's input delay")
     L = delay_lags(plant.tau, Ts) if lags is None else int(lags)
     H = L + 1
     forcing, F = "none", None

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from ..config import Config
-from ..config.values import ConfigTypeError, check_choice
+from ..config.values import ConfigTypeError, check_choice, check_delay_line
 from ..errors import ConfigError
 from ..plant.sampling import default_substeps, delayed_zoh, integrator_step, sample_count
 from .closed_loop import diverged_index
@@ -339,6 +339,23 @@ def _point_runs(spec: SweepSpec, config: Config, plant, theta: np.ndarray, k: in
     return np.tile(theta, (len(starts), 1)), np.repeat(starts, N, axis=0), np.repeat(y_M, N, axis=0)
 
 
+def _check_point(spec: SweepSpec, config: Config, plant, theta: np.ndarray, k: int, t_final: float) -> None:
+    """Refuse a grid point whose runs cannot be made, before any work: a run shorter than one sample, a delay as
+    long as the run or longer than the delay line may hold, an expression that is not finite or out of its
+    field's range, an x0 of the wrong length (the checks ``simulate`` makes)."""
+    from ..plant.signals import check_signals
+
+    Ts = config.controller.Ts
+    if k < 2:
+        raise ConfigError(f"the sweep's t_final ({t_final:g} s) must cover at least one sample period "
+                          f"(Ts = {Ts:g} s)")
+    name = "random.input_delay" if "input_delay" in spec.random else "uncertainty.input_delay"
+    if np.any(theta[:, -1] >= t_final):
+        raise ConfigError(f"{name} draws delays as long as the run ({t_final:g} s)")
+    check_delay_line(float(theta[:, -1].max()), Ts, name)
+    check_signals(config, plant, k, Ts)
+
+
 def _run(config: Config, spec: SweepSpec, executor: str, workers: int | None, client, jit: bool | None,
          progress: bool) -> SweepResult:
     """:func:`run_sweep` once the executor is reachable."""
@@ -357,8 +374,7 @@ def _run(config: Config, spec: SweepSpec, executor: str, workers: int | None, cl
         k = sample_count(t_final, Ts)
         check_sweep_size(spec, k)
         theta, vary, theta_names = _draw(spec, cfg, n, m, pi)
-        if np.any(theta[:, -1] >= t_final):
-            raise ConfigError("random.input_delay draws delays as long as the run")
+        _check_point(spec, cfg, plant, theta, k, t_final)
         lags = int(np.floor(theta[:, -1].max() / Ts + 1e-9)) + 1
         theta, x0s, y_M = _point_runs(spec, cfg, plant, theta, k)
         points.append({"point": pi, "design": point, "samples_per_run": k, "Ts": Ts, "theta": theta_names})
