@@ -695,3 +695,20 @@ def test_margins_invariant_under_similarity(name, seed, spread):
         else:
             assert rel(r[key], ref[key]) < 1e-7, key
     assert rel(r["disk_margin"]["alpha"], ref["disk_margin"]["alpha"]) < 1e-7
+
+
+def test_a_loop_gain_of_1e300_has_no_finite_gain_margin():
+    """1e300 / (s + 1): the closed-loop pole -1 - 1e300 k is in the left half-plane for every k > 0 (closed form),
+    so there is no upper gain margin.  The pole beyond 1.8e308 once overflowed to inf, read as unstable, and a
+    'missed crossing' search reported GM = 1.8e8 with five RuntimeWarnings (hostile W7)."""
+    from l1sym.analysis.allmargin import as_loop
+
+    loop = as_loop(ct.tf([1e300], [1, 1]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = allmargin(ct.tf([1e300], [1, 1]))
+        p = loop.closed_poles(1e9)  # the true pole -1e309 overflows: kept in its half-plane at the largest float
+    assert r["gain_margin"] is None and r["gain_margin_db"] is None and r["internally_stable"]
+    assert "stays stable for every larger gain" in r["evidence"]
+    assert r["delay_margin_s"] == pytest.approx(math.pi / 2 / 1e300, rel=1e-9)
+    assert p.size == 1 and np.isfinite(p[0]) and p[0].real < 0

@@ -65,9 +65,7 @@ class Loop:
             M = np.block([[self.A, self.B], [-self.C, -(self.D + 1.0 / k)]])
             N = np.zeros_like(M, dtype=float)
             N[:n, :n] = np.eye(n)
-            w = sla.eigvals(M, N)
-            w = np.where(np.isfinite(w), w, np.inf)
-            return w[np.argsort(np.abs(w))[:n]]
+            return _finite_first(*sla.eigvals(M, N, homogeneous_eigvals=True), n)
         Ik = np.eye(self.m) + self.D @ np.diag(np.broadcast_to(np.asarray(k), (self.m,)))
         if np.linalg.cond(Ik) > 1.0 / np.finfo(float).eps:
             return np.array([np.inf])  # ill-posed: I + D K singular
@@ -110,6 +108,18 @@ class Loop:
         B = np.zeros((N, m)); B[n:n + m] = np.eye(m)
         C = np.hstack([self.C, np.zeros((self.C.shape[0], (d - 1) * m)), self.D])
         return Loop(A, B, C, np.zeros_like(self.D), self.dt)
+
+
+def _finite_first(alpha: np.ndarray, beta: np.ndarray, n: int) -> np.ndarray:
+    """The ``n`` eigenvalues ``alpha / beta`` of a pencil nearest 0.  ``beta = 0`` is an infinite eigenvalue; a
+    finite one whose ratio overflows (a pole beyond 1.8e308: a loop gain of 1e300 times a gain of 1e9) keeps its
+    direction at the largest float, so its half-plane is still decided (it was an inf, read as unstable)."""
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        w = alpha / np.where(beta == 0, 1.0, beta)
+        huge = (beta != 0) & ~np.isfinite(w)
+        w = np.where(huge, np.exp(1j * np.angle(alpha * np.conj(beta))) * np.finfo(float).max, w)
+    w = np.where((beta == 0) | ~np.isfinite(w), np.inf, w)
+    return w[np.argsort(np.abs(w), kind="stable")[:n]]
 
 
 def stability_measure(poles: np.ndarray, dt: float) -> float:
@@ -489,8 +499,9 @@ def _refine_peak(f: Callable[[float], float], w: np.ndarray, vals: np.ndarray, s
             lo, hi = float(w[lo_i]), float(w[hi_i])
             if hi <= lo:
                 continue
-            res = minimize_scalar(lambda t: -f(t), bounds=(lo, hi), method="bounded",
-                                  options={"xatol": 1e-14 * max(hi, 1e-300)})
+            with np.errstate(over="ignore", invalid="ignore"):  # its steps near 1e300 rad/s overflow harmlessly
+                res = minimize_scalar(lambda t: -f(t), bounds=(lo, hi), method="bounded",
+                                      options={"xatol": 1e-14 * max(hi, 1e-300)})
             if np.isfinite(res.fun) and -res.fun > best_v:
                 best_w, best_v = float(res.x), float(-res.fun)
     for we, ve in extra:  # an exact end wins a tie with a refined interior point next to it
