@@ -534,6 +534,16 @@ for _what, _tables, _message in [  # W5: an expression meets the range a plain n
 ]:
     case(f"round 2: {_what}", ["simulate", "config.toml", "--json", "s.json"], _message,
          {"config.toml": cfg(**_tables)}, api="simulate")
+_TINY_C = {"C": [[0.0, 1e-200]]}  # W6: K_r = H1(0)^-1 = 2.5e198; every subcommand refuses it alike
+_CHAIN = {"A_m": (np.diag([-2.0] * 100) + np.diag([0.5] * 99, 1)).tolist(), "B_1": [[0.0]] * 99 + [[1.0]],
+          "C": [[1.0] + [0.0] * 99]}  # E10: H1(0) = 1.2e-60, a NaN design once, failing codegen's compile
+for _command in ("simulate", "check", "margins", "codegen"):
+    case(f"round 2: {_command} of a DC gain of 4e-199", [_command, "config.toml"] + (["--out", "gen"]
+         if _command == "codegen" else []), r"H1\(0\) = -C A_m\^-1 B_1 has a gain of 4e-199 in its weakest "
+         r"direction, so K_r = H1\(0\)\^-1 reaches 2.5e\+198, beyond the plant's bound 1e\+09",
+         {"config.toml": cfg(plant=_TINY_C)}, api=None if _command == "codegen" else _command)
+case("round 2: codegen of a 100-state chain with H1(0) = 1.2e-60", ["codegen", "config.toml", "--out", "gen"],
+     r"H1\(0\) = -C A_m\^-1 B_1 has a gain of 1.24e-60", {"config.toml": cfg(plant=_CHAIN)})
 case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
      {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
 case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",

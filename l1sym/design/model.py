@@ -8,7 +8,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import DimensionError, SamplingWarning, StabilityError
-from ..config.values import as_matrix
+from ..config.values import RANGES, as_matrix
 
 __all__ = ["DesignModel", "design_model", "baseline_gain", "unmatched_basis", "design_model_from_config"]
 
@@ -169,6 +169,11 @@ def design_model(A_m, B_1, C, B_2=None, *, A_p=None, k_x=None) -> DesignModel:
     if not np.isfinite(cond_H) or cond_H > COND_LIMIT:
         raise StabilityError(f"H1(0) = -C A_m^-1 B_1 must be invertible for K_r = H1(0)^-1; got "
                              f"{np.array2string(H1_dc, precision=4)} (condition number {cond_H:.3g})")
+    dc_min = float(np.linalg.svd(H1_dc, compute_uv=False).min())
+    if dc_min < 1.0 / RANGES["plant"].hi:  # a DC gain near zero: K_r (its inverse) beyond the plant's range
+        raise StabilityError(f"H1(0) = -C A_m^-1 B_1 has a gain of {dc_min:.3g} in its weakest direction, so K_r = "
+                             f"H1(0)^-1 reaches {1.0 / dc_min:.3g}, beyond the plant's bound {RANGES['plant'].hi:g}: the output "
+                             "barely responds to the input at DC; rescale C or check the plant")
     K_r = np.linalg.inv(H1_dc)
     return DesignModel(A_m, B_1, C, B_2, K_r, H1_dc, A_p=A_p, k_x=k_x)
 
