@@ -544,6 +544,12 @@ for _command in ("simulate", "check", "margins", "codegen"):
          {"config.toml": cfg(plant=_TINY_C)}, api=None if _command == "codegen" else _command)
 case("round 2: codegen of a 100-state chain with H1(0) = 1.2e-60", ["codegen", "config.toml", "--out", "gen"],
      r"H1\(0\) = -C A_m\^-1 B_1 has a gain of 1.24e-60", {"config.toml": cfg(plant=_CHAIN)})
+case("round 2: check.unmodelled.D of the wrong shape (E6)", ["check", "config.toml"],
+     r"check.unmodelled.D must be \(1, 2\); got \(1, 3\)",
+     {"config.toml": cfg() + "\n[check.unmodelled]\nA = [[-1.0]]\nB = [[1.0, 0.0]]\nC = [[1.0]]\nD = [[1.0, 1.0, 1.0]]\n"},
+     api="check")
+case("round 2: --json a 255-byte name (its temporary would be too long; E3)", ["check", "--json", "a" * 250 + ".json"],
+     r"--json: the name 'a+'\.\.\. is 255 bytes; at most 239 here \(the file is written through a temporary")
 case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
      {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
 case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",

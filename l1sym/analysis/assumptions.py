@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import DimensionError, SamplingWarning
-from ..config.values import as_vector
+from ..config.values import as_matrix, as_vector
 from ..config.load import CheckConfig, UnmodelledConfig
 from ..design.model import DesignModel
 from ..io.text import complex_text
@@ -173,7 +173,8 @@ def assumption_3(unmodelled: UnmodelledConfig | None, n: int) -> Verdict:
     if A.shape != (k, k) or B.shape != (k, n) or C.shape[1] != k:
         raise DimensionError(f"check.unmodelled: A must be (k, k), B (k, {n}) and C (p, k); got A {A.shape}, "
                              f"B {B.shape}, C {C.shape}")
-    D = np.zeros((C.shape[0], n)) if unmodelled.D is None else unmodelled.D
+    D = np.zeros((C.shape[0], n)) if unmodelled.D is None else as_matrix(unmodelled.D, "check.unmodelled.D",
+                                                                          (C.shape[0], n))
     eig = np.linalg.eigvals(A)
     worst = float(np.max(eig.real))
     if worst >= 0:

@@ -32,6 +32,8 @@ __all__ = ["OutputError", "Outputs", "check_target", "jsonable", "write_text_ato
 
 #: Temporaries end with this (so a test or a user can see none is left behind).
 TEMP_SUFFIX = ".l1sym"
+#: Bytes the temporary adds to a target's name: the leading and middle dots, 8 random characters, the suffix.
+_TEMP_EXTRA = 2 + 8 + len(TEMP_SUFFIX)
 
 
 class OutputError(ConfigError):
@@ -71,6 +73,11 @@ def check_target(path: str | Path, what: str) -> Path:
         raise OutputError(f"{what} {str(path)!r}: its folder {str(folder)!r} does not exist")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise OutputError(f"{what} {str(path)!r}: its folder {str(folder)!r} is not writable")
+    name_max = os.pathconf(folder, "PC_NAME_MAX") if hasattr(os, "pathconf") else 255
+    if len(os.fsencode(real.name)) + _TEMP_EXTRA > name_max:
+        raise OutputError(f"{what}: the name {real.name[:40]!r}... is {len(os.fsencode(real.name))} bytes; at most "
+                          f"{name_max - _TEMP_EXTRA} here (the file is written through a temporary "
+                          f"'.<name>.<random>{TEMP_SUFFIX}' first)")
     if st is not None and not os.access(real, os.W_OK):
         raise OutputError(f"{what} {str(path)!r} exists and is not writable")
     return real
