@@ -747,3 +747,23 @@ def test_bad_input_through_the_design_api(tmp_path, what, call, message):
         warnings.simplefilter("ignore")
         call(tmp_path)
     assert _listing(tmp_path) == before, "a file was written"
+
+
+def test_margins_config_flags_must_be_booleans(seed):
+    """verify and exact_delay are True or False (a string "no" is truthy: it would verify)."""
+    from l1sym import margins_config
+
+    with pytest.raises(L1symError, match=r"verify and exact_delay must be True or False"):
+        margins_config(seed, verify="no")
+
+
+@pytest.mark.parametrize("num, stable_gm", [([2.0], None), ([0.0], None)])
+def test_allmargin_of_a_static_loop_gain(num, stable_gm):
+    """Hostile T2: a loop with no states (a static gain L = 2 or 0) has margins (1 + k L never vanishes for k > 0:
+    no upper gain margin, |L| != 1: no phase margin), not an IndexError."""
+    import control as ct
+
+    from l1sym import allmargin
+
+    r = allmargin(ct.tf(num, [1.0]))
+    assert r["internally_stable"] and r["gain_margin"] is stable_gm and r["phase_margin_deg"] is None

@@ -196,6 +196,10 @@ def margins_config(config, laws=("original", "dcgain"), *, verify: bool = False,
     from ..design.build import design_from_config
     from .check import _inside
 
+    if not isinstance(verify, (bool, np.bool_)) or not isinstance(exact_delay, (bool, np.bool_)):
+        from ..config.values import ConfigTypeError
+        raise ConfigTypeError(f"verify and exact_delay must be True or False; got {verify!r:.40}, {exact_delay!r:.40}")
+
     check_break(loop_break, config=config)
     design = design_from_config(config)
     if at is not None and not design.scheduled:

@@ -220,8 +220,11 @@ def _canonical(num: np.ndarray, den: np.ndarray, dt) -> Loop:
     n = den.size - 1
     b = np.concatenate([np.zeros(n + 1 - num.size), num]) / den[0]
     a = den / den[0]
-    A = np.zeros((n, n)); A[0] = -a[1:]; A[1:, :-1] = np.eye(n - 1)
-    B = np.zeros((n, 1)); B[0, 0] = 1.0 if n else 0.0
+    A, B = np.zeros((n, n)), np.zeros((n, 1))
+    if n:  # a static gain has no states
+        A[0] = -a[1:]
+        A[1:, :-1] = np.eye(n - 1)
+        B[0, 0] = 1.0
     C = (b[1:] - b[0] * a[1:]).reshape(1, n)
     return as_loop((A, B, C, np.array([[b[0]]]), dt))
 
