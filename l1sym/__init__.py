@@ -12,6 +12,10 @@ one method per command (``simulate``, ``check``, ``margins``, ``loops``, ``codeg
 ``l1sym.simulate`` is both the simulation subpackage and, called, the single-run function
 :func:`l1sym.simulate.closed_loop.simulate` (``from l1sym import simulate; simulate(controller, plant, r)``).
 """
+from ._startup import guard as _guard_startup
+
+_guard_startup()  # before numpy, SciPy and CasADi: a Ctrl-C while they load is one line (hostile T1)
+
 from .errors import (ConfigError, DimensionError, ExpressionError, L1symError, LoopTypeError, RealisationError,
                      SamplingWarning, StabilityError, UnstableRealisationWarning)
 from .config import Config, default_config, load_config, loads_config

@@ -449,6 +449,7 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``l1sym`` console script (see the module docstring for the exit statuses)."""
+    from ._startup import release
     from .io.files import Outputs
     from .threads import single_blas
 
@@ -460,6 +461,7 @@ def main(argv: list[str] | None = None) -> int:
         print(str(exc), file=sys.stderr)
         return EXIT_BAD_INPUT
     command = f"l1sym {args.command}"
+    release()  # the start-up handlers off: from here an interrupt is the KeyboardInterrupt below
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"), single_blas():

@@ -767,3 +767,29 @@ def test_allmargin_of_a_static_loop_gain(num, stable_gm):
 
     r = allmargin(ct.tf(num, [1.0]))
     assert r["internally_stable"] and r["gain_margin"] is stable_gm and r["phase_margin_deg"] is None
+
+
+@pytest.mark.parametrize("signame, status, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
+def test_a_signal_while_the_console_script_imports_is_one_line(tmp_path, signame, status, word):
+    """Hostile T1: Ctrl-C (or SIGTERM) while ``l1sym`` still imports SciPy -- before main's try -- is one line and
+    130 / 143, not a 16-49-line traceback with exit 1.  The console script's own text, plus an import hook that
+    sends the signal when scipy.linalg is imported (deterministic, where a timed signal is not)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "l1sym"  # the name the guard recognises the console script by
+    script.write_text(
+        "import os, signal, sys\n"
+        "class Hook:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        f"        if name == 'scipy.linalg':\n            os.kill(os.getpid(), signal.{signame})\n"
+        "        return None\n"
+        "sys.meta_path.insert(0, Hook())\n"
+        "from l1sym.cli import main\n"
+        "sys.exit(main())\n")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = {**os.environ, "PYTHONPATH": root}
+    run = subprocess.run([sys.executable, str(script), "check"], cwd=tmp_path, env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == status, run.stderr
+    assert run.stderr.splitlines() == [f"l1sym: {word}; nothing written"]
