@@ -52,12 +52,12 @@ MORE = [
      r"uncertainty.input_gain must contain only finite numbers", "margins"),
     ("unknown reference key", dict(reference={"start": 1.0}), r"unknown key 'start' in \[reference\]", "simulate"),
     ("aliased sample time", dict(plant={"A_m": [[-1e-3, 6283.185307179586], [-6283.185307179586, -1e-3]],
-                                        "B_1": [[1.0], [0.0]], "C": [[1.0, 0.0]]}),
+                                        "B_1": [[1.0], [0.0]], "C": [[0.0, 1.0]]}),  # C = e_2 (e_1: H1(0) = 2.5e-11, refused first)
      r"Phi\(Ts\) is singular .* aliases onto 2 pi j k / Ts", "check"),
     ("run too long", dict(simulation={"t_final": 1e9}), r"1e\+12 samples, more than the limit of 1e\+08: shorten the run", "simulate"),
     ("rows too large", dict(simulation={"t_final": 9e4}, plant={"A_m": np.diag(-np.arange(1.0, 41.0)).tolist(), "B_1": np.eye(40)[:, :2].tolist(), "C": np.eye(40)[:2].tolist()}), r"would need .* GB \(limit 4 GB\); shorten the run", "simulate"),
-    ("delay longer than run", dict(uncertainty={"input_delay": 20.0}),
-     r"uncertainty.input_delay \(20 s\) must be shorter than the run \(10 s\)", "simulate"),
+    ("delay longer than run", dict(uncertainty={"input_delay": 0.4}, simulation={"t_final": 0.3}),
+     r"uncertainty.input_delay \(0.4 s\) must be shorter than the run \(0.3 s\)", "simulate"),
     ("state box negative", dict(check={"state_box": [1.0, -1.0]}), r"check.state_box must be positive", "check"),
     ("lipschitz three values", dict(check={"lipschitz": [1.0, 2.0, 3.0]}),
      r"check.lipschitz must be one or two non-negative numbers", "check"),
@@ -348,3 +348,25 @@ def test_run_memory_guard(seed):
         simulate_config(seed.replace(plant=big, uncertainty={"f1": [0.0, 0.0]}, reference={"amplitude": [1.0, 1.0]},
                                      controller={"L_p": None},
                                      simulation={"t_final": 9e4, "x0": None}))
+
+
+def test_an_interrupted_tool_gets_sigterm_and_time_to_clean_up(tmp_path):
+    """Hostile L1: subprocess.run SIGKILLed a compiler when an interrupt or a timeout reached it, so gcc left its
+    cc*.s temporaries in $TMPDIR.  l1sym.subproc.run sends SIGTERM first: a child that cleans up on SIGTERM (it
+    writes a marker here) gets to do so; the exception still reaches the caller."""
+    import subprocess
+    import sys
+
+    from l1sym.subproc import run
+
+    marker = tmp_path / "cleaned"
+    child = ("import signal, sys, time, pathlib\n"
+             f"def bye(*a):\n    pathlib.Path({str(marker)!r}).write_text('yes')\n    sys.exit(0)\n"
+             "signal.signal(signal.SIGTERM, bye)\nprint('ready', flush=True)\ntime.sleep(60)\n")
+    with pytest.raises(subprocess.TimeoutExpired):
+        run([sys.executable, "-c", child], timeout=5.0, capture_output=True, text=True)
+    assert marker.read_text() == "yes"
+    done = run([sys.executable, "-c", "print('hi')"], capture_output=True, text=True, check=True)
+    assert done.returncode == 0 and done.stdout == "hi\n"
+    with pytest.raises(subprocess.CalledProcessError):
+        run([sys.executable, "-c", "raise SystemExit(3)"], check=True)

@@ -34,7 +34,6 @@ import json
 import os
 import re
 import shutil
-import subprocess
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -43,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from ..subproc import run as run_tool
 from ..config.values import check_choice
 from ..errors import ConfigError
 from ..simulate.cache import CompileError
@@ -132,8 +132,8 @@ def measure_stack(source: Path, workdir: Path) -> int | None:
     if gcc is None:
         return None
     obj = Path(workdir) / "stack.o"
-    run = subprocess.run([gcc, "-std=c99", "-O2", *FP_FLAGS, "-fcallgraph-info=su", "-c", str(source), "-o", str(obj)],
-                         capture_output=True, text=True, cwd=source.parent)
+    run = run_tool([gcc, "-std=c99", "-O2", *FP_FLAGS, "-fcallgraph-info=su", "-c", str(source), "-o", str(obj)],
+                   capture_output=True, text=True, cwd=source.parent)
     if run.returncode:
         raise CompileError(f"gcc failed on the generated {source.name}: {run.stderr.strip()[:400]}")
     prefix = source.stem
@@ -148,8 +148,8 @@ def _strict_compiles(folder: Path, source: str) -> dict[str, str]:
         exe = shutil.which(cc)
         if exe is None:
             continue
-        run = subprocess.run([exe, *STRICT_FLAGS, *FP_FLAGS, "-c", source, "-o", "/dev/null"], capture_output=True,
-                             text=True, cwd=folder)
+        run = run_tool([exe, *STRICT_FLAGS, *FP_FLAGS, "-c", source, "-o", "/dev/null"], capture_output=True,
+                       text=True, cwd=folder)
         if run.returncode:
             raise CompileError(f"{cc} {' '.join(STRICT_FLAGS)} rejected the generated {source}: "
                                f"{run.stderr.strip()[:500]}")

@@ -6,6 +6,8 @@ import subprocess
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..subproc import run as run_tool
+
 if TYPE_CHECKING:
     from .generate import GeneratedCode
 
@@ -29,8 +31,8 @@ def misra_findings(gen: "GeneratedCode") -> list[tuple[str, str]]:
     if exe is None:
         raise FileNotFoundError("cppcheck is not installed")
     files = [gen.source.name, gen.header.name, gen.example.name]
-    run = subprocess.run([exe, "--addon=misra", "--enable=all", "--std=c99", "-q", "--template={file}|{id}", *files],
-                         capture_output=True, text=True, cwd=gen.source.parent)
+    run = run_tool([exe, "--addon=misra", "--enable=all", "--std=c99", "-q", "--template={file}|{id}", *files],
+                   capture_output=True, text=True, cwd=gen.source.parent)
     kinds = {gen.source.name: "source", gen.header.name: "header", gen.example.name: "example"}
     out = []
     for line in (run.stdout + run.stderr).splitlines():

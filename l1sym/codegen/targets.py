@@ -55,6 +55,7 @@ __all__ = ["Target", "MemoryRegion", "TARGETS", "TargetError", "ToolchainMissing
            "FP_FLAGS", "STRICT_FLAGS", "get_target", "header_note", "build", "run_target", "run_qemu",
            "measure", "callgraph_stack", "object_sizes", "static_instructions"]
 
+from ..subproc import run as run_tool
 from .templates import FP_FLAGS, STRICT_FLAGS
 #: icount shift of the counting runs: 2**10 ns per instruction, i.e. 25.6 SysTick ticks at 25 MHz.  An
 #: instruction is then resolved exactly from a tick difference (one tick is 1/25.6 of one), and SysTick's
@@ -235,8 +236,8 @@ def build(gen_dir: str | Path, target: str | Target) -> Path:
     info = _manifest(d, t)
     make = _need("make", "it runs the generated Makefile")
     _need(t.cc, f"the {t.name} compiler")
-    run = subprocess.run([make, "-s", "target" if t.is_cortex_m else "host-harness"], cwd=d, capture_output=True,
-                         text=True)
+    run = run_tool([make, "-s", "target" if t.is_cortex_m else "host-harness"], cwd=d, capture_output=True,
+                   text=True)
     if run.returncode != 0:
         raise TargetError(f"building {info['prefix']} for {t.name} failed:\n{run.stdout}{run.stderr}")
     return _artifact(d, info["prefix"], t)
@@ -281,8 +282,8 @@ def run_target(gen_dir: str | Path, target: str | Target, inputs: np.ndarray, *,
         command = [qemu, *qemu_args(t), "-kernel", str(exe)] if t.is_cortex_m else [str(exe)]
         start = time.perf_counter()
         try:
-            run = subprocess.run(command, cwd=work, capture_output=True, text=True, timeout=timeout,
-                                 stdin=subprocess.DEVNULL)
+            run = run_tool(command, cwd=work, capture_output=True, text=True, timeout=timeout,
+                           stdin=subprocess.DEVNULL)
         except subprocess.TimeoutExpired:
             raise TargetError(f"{t.name}: the harness did not finish within {timeout:g} s ({len(rows)} rows): "
                               f"{' '.join(command)}") from None
@@ -403,7 +404,7 @@ def static_instructions(objdump_text: str, functions: set[str]) -> dict[str, int
 
 def object_sizes(size_exe: str, obj: Path) -> tuple[int, int, int]:
     """``(text, data, bss)`` of an object file, from ``size`` (Berkeley format)."""
-    run = subprocess.run([size_exe, str(obj)], capture_output=True, text=True, check=True)
+    run = run_tool([size_exe, str(obj)], capture_output=True, text=True, check=True)
     text, data, bss = (int(v) for v in run.stdout.splitlines()[1].split()[:3])
     return text, data, bss
 
@@ -496,8 +497,8 @@ def measure(gen_dir: str | Path, target: str | Target, inputs: np.ndarray | None
     stack = callgraph_stack(ci, [f"{prefix}_step"])
     # a static function's node is titled "<file>.c:<name>"; objdump and nm know it as <name>
     functions = {f.rsplit(":", 1)[-1] for f in _reachable(ci, f"{prefix}_step")}
-    dis = subprocess.run([_need(t.objdump, "it counts instructions"), "-d", str(obj)], capture_output=True, text=True,
-                         check=True).stdout
+    dis = run_tool([_need(t.objdump, "it counts instructions"), "-d", str(obj)], capture_output=True, text=True,
+                   check=True).stdout
     counts = static_instructions(dis, functions)
     notes = []
     if not t.native(info["real"]):

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from ..subproc import run as run_tool
 from ..errors import L1symError
 
 __all__ = ["compiled", "library", "cache_dir", "compiler", "CompileError", "MAX_ENTRIES", "MAX_BYTES", "FLAGS"]
@@ -61,7 +62,7 @@ def _writable(folder: Path) -> bool:
 @lru_cache(maxsize=8)
 def _compiler_id(cc: str) -> str:
     try:
-        return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.split("\n")[0]
+        return run_tool([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.split("\n")[0]
     except (OSError, subprocess.SubprocessError):
         return cc
 
@@ -73,8 +74,8 @@ def _build(cc: str, source: str, target: Path, flags: tuple[str, ...]) -> None:
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(source)
-        run = subprocess.run([cc, *flags, "-fPIC", "-shared", c_path, "-o", str(so_tmp), "-lm"],
-                             capture_output=True, text=True)
+        run = run_tool([cc, *flags, "-fPIC", "-shared", c_path, "-o", str(so_tmp), "-lm"],
+                       capture_output=True, text=True)
         if run.returncode:
             raise CompileError(f"{cc} failed on the generated loop ({target.stem}): {run.stderr.strip()[:500]}")
         os.replace(so_tmp, target)
