@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from l1sym.analysis.l1norm import l1_norm
+from l1sym.errors import DimensionError
 
 
 @pytest.mark.parametrize("omega", [0.1, 1.0, 40.0, 2000.0])
@@ -71,3 +72,32 @@ def test_agrees_with_brute_force_and_bounds_the_peak_gain(n, seed):
     w = np.logspace(-3, 3, 400) * (1 + np.max(np.abs(np.linalg.eigvals(A))))
     peak = max(abs(c @ np.linalg.solve(1j * wk * np.eye(n) - A, b)) for wk in w)
     assert L.value >= peak * (1 - 1e-9)
+
+
+@pytest.mark.parametrize("slow, refused", [(1.0, True), (3e3, False)])
+def test_a_horizon_beyond_the_step_limit_is_refused_up_front(monkeypatch, slow, refused):
+    """Hostile H5: a 1e7 rad/s mode beside a 2 rad/s one stepped 2e6 times (19 s) before giving up, three times per
+    law.  The up-front test (one expm: the tail bound is non-increasing) must agree with the stepping itself: with
+    MAX_POINTS = 20000 and modes at -1e4 and -slow, both refuse (slow = 1: the tail needs ~20 s, the grid reaches
+    0.5 s) or both compute the norm (slow = 3e3), which is then sum |c_i b_i| / lambda_i."""
+    import time
+
+    from l1sym.analysis import l1norm as mod
+
+    monkeypatch.setattr(mod, "MAX_POINTS", 20000)
+    A, B, C = np.diag([-1e4, -slow]), np.array([[1.0], [1.0]]), np.array([[1.0, 1.0]])
+    outcomes = []
+    for check in (mod._refuse_long_horizon, lambda *a, **k: None):  # with the up-front test, then without it
+        monkeypatch.setattr(mod, "_refuse_long_horizon", check)
+        start = time.perf_counter()
+        try:
+            outcomes.append(mod.l1_norm(A, B, C).value)
+        except DimensionError as exc:
+            assert "time scales are too far apart" in str(exc)
+            outcomes.append(None)
+        outcomes.append(time.perf_counter() - start)
+    if refused:
+        assert outcomes[0] is None and outcomes[2] is None and outcomes[1] < 0.5
+    else:  # both positive exponentials: |g| = g, the norm is 1/1e4 + 1/slow
+        exact = 1e-4 + 1.0 / slow
+        assert outcomes[0] == pytest.approx(exact, rel=1e-9) and outcomes[2] == pytest.approx(exact, rel=1e-9)

@@ -145,6 +145,29 @@ def _roots_in_step(P: np.ndarray, h: float, g0: np.ndarray, g1: np.ndarray, gd0:
     return np.concatenate(roots), np.concatenate(which)
 
 
+def _refuse_long_horizon(A: np.ndarray, B: np.ndarray, P: np.ndarray, c_part: np.ndarray, eig: np.ndarray, h: float,
+                         *, rtol: float, atol: float) -> None:
+    """Refuse up front a system the stepping would give up on after :data:`MAX_POINTS` steps (a 1e7 rad/s filter on
+    a 2 rad/s plant: 19 s of stepping per norm, three norms per law in ``check``; hostile H5).
+
+    The stepping stops at the first ``T`` where every element's tail bound ``c_part_i sqrt(x_j' P x_j)`` is below
+    ``max(atol, 0.1 rtol value)``.  ``x' P x`` is non-increasing along ``x' = A x`` (``d/dt x'Px = -|x|^2``), and
+    ``value`` never exceeds the tail bound at ``T = 0`` (a bound on the whole integral); so when the bound at
+    ``T = MAX_POINTS h``, from one ``expm``, is still above ``max(atol, 0.1 rtol tail(0))`` (with a factor 2 for
+    the exponential's rounding), the stepping cannot stop in time."""
+    def tail(X: np.ndarray) -> np.ndarray:
+        return c_part[:, None] * np.sqrt(np.maximum(np.einsum("nj,nk,kj->j", X, P, X), 0.0))[None, :]
+
+    limit = np.maximum(atol, 0.1 * rtol * tail(B))
+    T = MAX_POINTS * h
+    with np.errstate(all="ignore"):
+        late = tail(scipy.linalg.expm(A * T) @ B)
+    if np.all(np.isfinite(late)) and np.any(late > 2.0 * limit):
+        raise DimensionError(f"L1 norm: the system's time scales are too far apart for the grid (its tail bound needs "
+                             f"more than {MAX_POINTS} steps of {h:.3g} s, T > {T:.3g} s; fastest mode "
+                             f"{np.max(np.abs(eig)):.3g} rad/s, slowest decay {np.min(-eig.real):.3g} 1/s)")
+
+
 def _balanced_tail(A: np.ndarray, B: np.ndarray, C: np.ndarray):
     """``(A, B, C)`` balanced by a diagonal similarity, the Lyapunov matrix ``P`` of ``A' P + P A = -I`` and the
     output part of the tail bound: the integral of element ``(i, j)`` from a state ``x`` on is at most
@@ -170,6 +193,7 @@ def _stepped(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, rtol: float, atol: 
     A, B, C, P_lyap, c_part = _balanced_tail(A, B, C)
     eig = np.linalg.eigvals(A)
     h = GRID / max(float(np.linalg.norm(A, 2)), 1e-300)
+    _refuse_long_horizon(A, B, P_lyap, c_part, eig, h, rtol=rtol, atol=atol)
     E, Phi_h = zoh_matrices(A, h)
     CPhi = C @ Phi_h
     Apow = [np.eye(n)]
