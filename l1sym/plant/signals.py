@@ -166,7 +166,7 @@ def _first_bad(f: ca.Function, samples: int, Ts: float, x0: np.ndarray, limit: f
     for _, tt in _blocks(samples, Ts):
         fm = mapped.setdefault(tt.size, f.map(tt.size)) if tt.size not in mapped else mapped[tt.size]
         vals = np.asarray(fm(tt.reshape(1, -1), np.tile(x0[:, None], (1, tt.size))))
-        ok = np.abs(vals) <= limit  # NaN compares False
+        ok = np.isfinite(vals) & (np.abs(vals) <= limit)
         bad = ~ok.all(axis=0)
         if bad.any():
             i = int(np.argmax(bad))
