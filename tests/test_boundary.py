@@ -550,6 +550,10 @@ case("round 2: check.unmodelled.D of the wrong shape (E6)", ["check", "config.to
      api="check")
 case("round 2: --json a 255-byte name (its temporary would be too long; E3)", ["check", "--json", "a" * 250 + ".json"],
      r"--json: the name 'a+'\.\.\. is 255 bytes; at most 239 here \(the file is written through a temporary")
+for _bad, _code in [("a\nb", "000A"), ("ab\u202ecd", "202E"), ("x\u009b", "009B"), ("x\u007f", "007F")]:  # C1, C2
+    case(f"round 2: a name with U+{_code}", ["simulate", "config.toml"],
+         rf"name must be printable .*; character \d is U\+{_code}, which is not",
+         {"config.toml": cfg(name=_bad)}, api="simulate")
 case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
      {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
 case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",

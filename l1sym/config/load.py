@@ -127,9 +127,13 @@ def check_run_length(t_final: float, Ts: float) -> None:
 def _name(name: Any) -> str:
     if not isinstance(name, str) or not name or not name.strip():
         raise ConfigError(f"name must be a non-empty string; got {name!r}")
-    if len(name) > 200 or any(ord(ch) < 32 for ch in name):
+    if len(name) > 200:
         raise ConfigError(f"name must be at most 200 printable characters (it is printed in headers and reports); "
                           f"got {len(name)} characters")
+    bad = next((ch for ch in name if not ch.isprintable()), None)  # control, format (U+202E), 8-bit CSI, DEL
+    if bad is not None:
+        raise ConfigError(f"name must be printable (it is printed in headers and reports); character "
+                          f"{name.index(bad) + 1} is U+{ord(bad):04X}, which is not")
     return name
 
 
