@@ -91,9 +91,19 @@ def _real(text: str) -> float:
     return v
 
 
+def _time(text: str) -> float:
+    v = _real(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a time >= 0 s (a run starts at t = 0); got {text!r}")
+    return v
+
+
 def _state(text: str) -> np.ndarray:
+    parts = text.split(",") if "," in text else text.split()
+    if any(not s.strip() for s in parts):
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, none empty; got {shorten(text, 60)!r}")
     try:
-        v = np.array([float(s) for s in text.replace(",", " ").split()])
+        v = np.array([float(s) for s in parts])
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected numbers separated by commas; got {shorten(text, 60)!r}") from None
     if v.size == 0 or not np.all(np.isfinite(v)):
@@ -309,7 +319,7 @@ def _config_arg(p):
 
 def _point_args(p):
     p.add_argument("--at", type=_real, metavar="P", help="a scheduled config: analyse the design frozen at p = P only")
-    p.add_argument("--at-time", type=_real, default=0.0, metavar="T",
+    p.add_argument("--at-time", type=_time, default=0.0, metavar="T",
                    help="freeze the plant's time-varying parts at t = T s (default 0)")
     p.add_argument("--at-state", type=_state, metavar="X1,X2,...",
                    help="linearise at this plant state (default: the closed loop's equilibrium for r = 0)")

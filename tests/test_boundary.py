@@ -554,6 +554,10 @@ for _bad, _code in [("a\nb", "000A"), ("ab\u202ecd", "202E"), ("x\u009b", "009B"
     case(f"round 2: a name with U+{_code}", ["simulate", "config.toml"],
          rf"name must be printable .*; character \d is U\+{_code}, which is not",
          {"config.toml": cfg(name=_bad)}, api="simulate")
+case("round 2: --at-time negative (C6)", ["margins", "--at-time", "-1"],
+     r"argument --at-time: expected a time >= 0 s \(a run starts at t = 0\); got '-1'")
+case("round 2: --at-state with an empty entry (C6)", ["check", "--at-state", "1,,2"],
+     r"argument --at-state: expected numbers separated by commas, none empty; got '1,,2'")
 case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
      {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
 case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",
