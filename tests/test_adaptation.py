@@ -106,6 +106,6 @@ def test_non_hurwitz_A_s_refused(seed):
 def test_aliased_phi_refused():
     # eigenvalues -eps +- j 2 pi / Ts make Phi(Ts) singular
     Ts, w = 0.1, 2 * math.pi / 0.1
-    model = design_model([[-1e-9, w], [-w, -1e-9]], [[1.0], [0.0]], [[1.0, 0.0]])
+    model = design_model([[-1e-9, w], [-w, -1e-9]], [[1.0], [0.0]], [[0.0, 1.0]])  # C = e_2: H1(0) = 1/w (e_1: 2.5e-13, refused first)
     with pytest.raises(StabilityError, match=r"Phi\(Ts\) is singular"):
         build_controller(model, "dcgain", Ts)
