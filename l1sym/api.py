@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from .config import Config, as_laws, config_from_dict, law_names, load_config
-from .config.values import ConfigTypeError, as_number, as_vector, check_choice
+from .config.values import ConfigTypeError, as_flag, as_number, as_vector, check_choice
 from .errors import ConfigError, DimensionError, StabilityError
 
 __all__ = ["Design"]
@@ -121,10 +121,7 @@ def _law(law: Any) -> str | None:
     return None if law is None else check_choice(law, "law", law_names())
 
 
-def _flag(value: Any, name: str) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ConfigTypeError(f"{name} must be True or False; got {value!r}")
-    return bool(value)
+_flag = as_flag  # the shared checker (l1sym.config.values)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -761,7 +761,7 @@ def test_margins_config_flags_must_be_booleans(seed):
     """verify and exact_delay are True or False (a string "no" is truthy: it would verify)."""
     from l1sym import margins_config
 
-    with pytest.raises(L1symError, match=r"verify and exact_delay must be True or False"):
+    with pytest.raises(L1symError, match=r"verify must be True or False; got 'no'"):
         margins_config(seed, verify="no")
 
 

@@ -196,9 +196,9 @@ def margins_config(config, laws=("original", "dcgain"), *, verify: bool = False,
     from ..design.build import design_from_config
     from .check import _inside
 
-    if not isinstance(verify, (bool, np.bool_)) or not isinstance(exact_delay, (bool, np.bool_)):
-        from ..config.values import ConfigTypeError
-        raise ConfigTypeError(f"verify and exact_delay must be True or False; got {verify!r:.40}, {exact_delay!r:.40}")
+    from ..config.values import as_flag
+
+    verify, exact_delay = as_flag(verify, "verify"), as_flag(exact_delay, "exact_delay")
 
     check_break(loop_break, config=config)
     design = design_from_config(config)

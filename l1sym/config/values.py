@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import ConfigError, DimensionError
 
 __all__ = ["as_matrix", "as_vector", "as_positive", "as_number", "as_count", "check_choice", "check_keys", "check_real",
-           "Range", "RANGES", "in_range", "ConfigTypeError", "MAX_DELAY_LAGS", "check_delay_line"]
+           "Range", "RANGES", "in_range", "ConfigTypeError", "MAX_DELAY_LAGS", "check_delay_line", "as_flag"]
 
 
 class ConfigTypeError(ConfigError, TypeError):
@@ -225,6 +225,13 @@ def as_positive(value: Any, name: str, *, allow_zero: bool = False, key: str | N
         raise ConfigError(f"{name} must be {bound}; got {v:g}")
     key = key or (name if name in RANGES else None)
     return in_range(v, name, key) if key else v
+
+
+def as_flag(value: Any, name: str) -> bool:
+    """``True`` or ``False`` (numpy's too); anything else -- a string ``"no"`` is truthy -- is refused."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigTypeError(f"{name} must be True or False; got {value!r:.80}")
+    return bool(value)
 
 
 def as_count(value: Any, name: str, lo: int = 1, hi: int | None = None) -> int:
