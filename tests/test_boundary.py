@@ -558,6 +558,14 @@ case("round 2: --at-time negative (C6)", ["margins", "--at-time", "-1"],
      r"argument --at-time: expected a time >= 0 s \(a run starts at t = 0\); got '-1'")
 case("round 2: --at-state with an empty entry (C6)", ["check", "--at-state", "1,,2"],
      r"argument --at-state: expected numbers separated by commas, none empty; got '1,,2'")
+for _what, _tables, _message in [  # C3: an over-long value is cut in the message, not quoted in full
+    ("filter_order a 5000-character string", {"controller": {"filter_order": "a" * 5000}},
+     r"controller.filter_order must be a whole number >= 1; got 'a{74}\.\.\.\)$"),
+    ("baseline_poles a 5000-character string", {"plant": {**_AP, "baseline_poles": "p" * 5000}},
+     r"must be a list of poles \(numbers or \[re, im\] pairs\); got 'p{74}\.\.\.\)$"),
+]:
+    case(f"round 2: {_what} (C3)", ["simulate", "config.toml"], _message, {"config.toml": cfg(**_tables)},
+         api="simulate")
 case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
      {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
 case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",

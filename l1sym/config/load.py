@@ -20,7 +20,7 @@ from .tables import (BACKENDS, BASELINES, INTEGRATORS, CheckConfig, Config, Cont
                      UnmodelledConfig, law_names)
 from .names import check_labels, check_units, plant_names
 from .values import (RANGES, ConfigTypeError, as_count, as_matrix, as_number, as_positive, check_choice, check_delay_line,
-                     check_keys)
+                     check_keys, short_repr)
 
 __all__ = ["load_config", "loads_config", "default_config", "config_from_dict", "seed_config_text", "check_run_length"]
 
@@ -41,7 +41,7 @@ def _signal(value: Any, name: str, key: str | None = None) -> Signal:
             raise ConfigError(f"{label} must have magnitude <= {RANGES[key].hi:g} ({RANGES[key].why}); got {x:g}")
         return x
     if isinstance(value, bool):
-        raise ConfigTypeError(f"{name} must be a number, a list or an expression string; got {value!r}")
+        raise ConfigTypeError(f"{name} must be a number, a list or an expression string; got {short_repr(value)}")
     if isinstance(value, (int, float)):
         return number(value, name)
     if isinstance(value, str):
@@ -56,7 +56,7 @@ def _signal(value: Any, name: str, key: str | None = None) -> Signal:
             else:
                 raise ConfigTypeError(f"{name}[{i}] must be a number or an expression string; got {item!r}")
         return tuple(items)
-    raise ConfigTypeError(f"{name} must be a number, a list or an expression string; got {value!r}")
+    raise ConfigTypeError(f"{name} must be a number, a list or an expression string; got {short_repr(value)}")
 
 
 def _expression_text(text: str, name: str) -> str:
@@ -73,7 +73,7 @@ def _poles(value: Any) -> np.ndarray:
     """Baseline poles: numbers, or [re, im] pairs (conjugates must both be listed)."""
     name = "plant.baseline_poles"
     if not isinstance(value, list) or not value:
-        raise ConfigError(f"{name} must be a list of poles (numbers or [re, im] pairs); got {value!r}")
+        raise ConfigError(f"{name} must be a list of poles (numbers or [re, im] pairs); got {short_repr(value)}")
     poles = []
     for i, p in enumerate(value):
         if isinstance(p, (int, float)) and not isinstance(p, bool):
@@ -242,7 +242,7 @@ def _filter_order(order: Any):
                               "(one per input); got []")
         return tuple(as_count(k, f"controller.filter_order[{i}]", 1, hi) for i, k in enumerate(order))
     if isinstance(order, bool) or not isinstance(order, int) or order < 1:
-        raise ConfigError(f"controller.filter_order must be a whole number >= 1; got {order!r}")
+        raise ConfigError(f"controller.filter_order must be a whole number >= 1; got {short_repr(order)}")
     return as_count(order, "controller.filter_order", 1, hi)
 
 
@@ -353,7 +353,7 @@ def _check_table(k: dict[str, Any]) -> CheckConfig:
                                       D=as_matrix(u["D"], "check.unmodelled.D", limit="plant") if "D" in u else None)
     laws = k.get("laws", list(law_names()))
     if not isinstance(laws, list) or not laws:
-        raise ConfigError(f"check.laws must be a non-empty list of laws; got {laws!r}")
+        raise ConfigError(f"check.laws must be a non-empty list of laws; got {short_repr(laws)}")
     laws = tuple(check_choice(law, "check.laws", law_names()) for law in laws)
     axis_rtol = _number(k, "axis_rtol", "check", 1e-6)
     leak = _number(k, "leakage_limit", "check", 0.05)

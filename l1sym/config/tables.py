@@ -35,13 +35,13 @@ def law_names() -> tuple[str, ...]:
 
 def as_laws(laws: Any, name: str = "laws") -> tuple[str, ...]:
     """``laws`` as a tuple of registered law names: one name, or a non-empty list of them."""
-    from .values import ConfigTypeError
+    from .values import ConfigTypeError, short_repr
 
     if isinstance(laws, str):
         laws = [laws]
     if not isinstance(laws, (list, tuple)) or not laws:
         raise ConfigTypeError(f"{name} must be a law or a non-empty list of laws ({', '.join(law_names())}); got "
-                              f"{laws!r}")
+                              f"{short_repr(laws)}")
     return tuple(check_choice(law, name, law_names()) for law in laws)
 
 

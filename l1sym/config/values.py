@@ -18,7 +18,8 @@ import numpy as np
 from ..errors import ConfigError, DimensionError
 
 __all__ = ["as_matrix", "as_vector", "as_positive", "as_number", "as_count", "check_choice", "check_keys", "check_real",
-           "Range", "RANGES", "in_range", "ConfigTypeError", "MAX_DELAY_LAGS", "check_delay_line", "as_flag"]
+           "Range", "RANGES", "in_range", "ConfigTypeError", "MAX_DELAY_LAGS", "check_delay_line", "as_flag",
+           "short_repr"]
 
 
 class ConfigTypeError(ConfigError, TypeError):
@@ -106,10 +107,14 @@ def check_delay_line(tau: float, Ts: float, name: str = "uncertainty.input_delay
                           f"<= {MAX_DELAY_LAGS * Ts:g} s or raise Ts")
 
 
-def _describe(value: Any, limit: int = 80) -> str:
+def short_repr(value: Any, limit: int = 80) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a 5000-character string is not quoted in full in a message)."""
     text = repr(value)
-    if len(text) > limit:
-        text = text[:limit - 5] + "...)"
+    return text if len(text) <= limit else text[:limit - 5] + "...)"
+
+
+def _describe(value: Any, limit: int = 80) -> str:
+    text = short_repr(value, limit)
     if isinstance(value, str):
         return f"the string {text}"
     return f"{type(value).__name__} {text}"
