@@ -566,6 +566,7 @@ for _what, _tables, _message in [  # C3: an over-long value is cut in the messag
 ]:
     case(f"round 2: {_what} (C3)", ["simulate", "config.toml"], _message, {"config.toml": cfg(**_tables)},
          api="simulate")
+case("round 2: --spec an empty name (C5)", ["sweep", "--spec", ""], r"the sweep spec must be a file path; got ''$")
 case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
      {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
 case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",

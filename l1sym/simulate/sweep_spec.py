@@ -23,6 +23,7 @@
 from __future__ import annotations
 
 import itertools
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +32,8 @@ from typing import Any
 import numpy as np
 
 from ..config.tables import law_names
-from ..config.values import RANGES, as_count, as_matrix, as_positive, check_choice, check_keys, in_range
+from ..config.values import (RANGES, ConfigTypeError, as_count, as_matrix, as_positive, check_choice, check_keys,
+                             in_range, short_repr)
 from ..errors import ConfigError
 
 __all__ = ["Distribution", "SweepSpec", "sweep_spec_from_dict", "load_sweep_spec", "check_sweep_size", "RANDOM_KEYS",
@@ -242,6 +244,8 @@ def check_sweep_size(spec: SweepSpec, samples: int) -> None:
 
 def load_sweep_spec(path: str | Path, *, default_law: str = "dcgain") -> SweepSpec:
     """Read and validate a sweep spec file."""
+    if not isinstance(path, (str, os.PathLike)) or not str(path) or "\0" in str(path):
+        raise ConfigTypeError(f"the sweep spec must be a file path; got {short_repr(path)}")
     path = Path(path)
     try:
         if path.exists() and (not path.is_file() or path.stat().st_size > 10 * 1024 ** 2):
