@@ -567,6 +567,14 @@ for _what, _tables, _message in [  # C3: an over-long value is cut in the messag
     case(f"round 2: {_what} (C3)", ["simulate", "config.toml"], _message, {"config.toml": cfg(**_tables)},
          api="simulate")
 case("round 2: --spec an empty name (C5)", ["sweep", "--spec", ""], r"the sweep spec must be a file path; got ''$")
+for _what, _spec, _message in [  # C6: nothing flattened or run twice silently
+    ("a grid of nested lists", 'laws = ["dcgain"]\n[grid]\nomega_matched = [[20.0]]\n',
+     r"grid.omega_matched must be a flat list of numbers; got \[\[20.0\]\]"),
+    ("a distribution of nested lists", 'laws = ["dcgain"]\n[random]\nf1 = {uniform = [[0.0, 1.0]]}\n',
+     r"random.f1.uniform must be a flat list of numbers; got \[\[0.0, 1.0\]\]"),
+    ("a law twice", 'laws = ["dcgain", "dcgain"]\n', r"laws names 'dcgain' more than once"),
+]:
+    case(f"round 2: sweep spec, {_what} (C6)", ["sweep", "--spec", "spec.toml"], _message, {"spec.toml": _spec})
 case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
      {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
 case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",

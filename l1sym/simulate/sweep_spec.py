@@ -98,7 +98,7 @@ def _distribution(value: Any, name: str) -> Distribution:
                           f"{{choice = [...]}}; got {value!r}")
     kind, args = next(iter(value.items()))
     check_choice(kind, f"{name} distribution", ("uniform", "normal", "choice"))
-    args = as_matrix(args, f"{name}.{kind}").reshape(-1)
+    args = _flat(args, f"{name}.{kind}")
     if kind in ("uniform", "normal") and args.size != 2:
         raise ConfigError(f"{name}.{kind} must be two numbers; got {args.size}")
     if kind == "uniform" and not args[0] <= args[1]:
@@ -148,6 +148,9 @@ def sweep_spec_from_dict(d: dict[str, Any], *, default_law: str = "dcgain") -> S
     if not isinstance(laws, list) or not laws:
         raise ConfigError(f"laws must be a non-empty list of laws; got {laws!r}")
     laws = tuple(check_choice(v, "laws", law_names()) for v in laws)
+    twice = sorted({v for v in laws if laws.count(v) > 1})
+    if twice:
+        raise ConfigError(f"laws names {', '.join(map(repr, twice))} more than once (each law runs every draw once)")
     draws = d.get("draws", 1)
     if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
         raise ConfigError(f"draws must be a whole number >= 1; got {draws!r}")
@@ -186,7 +189,7 @@ def sweep_spec_from_dict(d: dict[str, Any], *, default_law: str = "dcgain") -> S
     for key, values in grd.items():
         if not isinstance(values, list) or not values:
             raise ConfigError(f"grid.{key} must be a non-empty list of values; got {values!r}")
-        vals = as_matrix(values, f"grid.{key}").reshape(-1)
+        vals = _flat(values, f"grid.{key}")
         if key in ("omega_matched", "omega_unmatched", "Ts") and np.any(vals <= 0):
             raise ConfigError(f"grid.{key} values must be > 0; got {vals.tolist()}")
         if key == "filter_order" and np.any((vals < 1) | (vals != np.round(vals))):
@@ -212,7 +215,7 @@ def _initial_states(table: Any) -> dict[str, tuple[float, ...]]:
         raise ConfigError(f"[x0] must be a table of state name = list of initial values; got {table!r}"[:300])
     out = {}
     for name, values in table.items():
-        vals = as_matrix(values, f"x0.{name}", limit="simulation.x0").reshape(-1)
+        vals = _flat(values, f"x0.{name}", limit="simulation.x0")
         if vals.size == 0:
             raise ConfigError(f"x0.{name} must list at least one value")
         out[name] = tuple(float(v) for v in vals)
@@ -240,6 +243,13 @@ def check_sweep_size(spec: SweepSpec, samples: int) -> None:
         raise ConfigError(f"the sweep is {runs:g} runs of {samples:g} samples ({total:.3g} sample-runs, about "
                           f"{total * 2e-7 / 3600:.3g} h here); the limit is {MAX_SAMPLE_RUNS:g}: fewer draws, grid "
                           "points or samples")
+
+
+def _flat(values: Any, name: str, **kw) -> np.ndarray:
+    """A flat list of numbers as a vector; a nested list (``[[20.0]]``) is refused rather than flattened."""
+    if isinstance(values, list) and any(isinstance(v, (list, dict)) for v in values):
+        raise ConfigError(f"{name} must be a flat list of numbers; got {short_repr(values)}")
+    return as_matrix(values, name, **kw).reshape(-1)
 
 
 def load_sweep_spec(path: str | Path, *, default_law: str = "dcgain") -> SweepSpec:
