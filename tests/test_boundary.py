@@ -575,6 +575,14 @@ for _what, _spec, _message in [  # C6: nothing flattened or run twice silently
     ("a law twice", 'laws = ["dcgain", "dcgain"]\n', r"laws names 'dcgain' more than once"),
 ]:
     case(f"round 2: sweep spec, {_what} (C6)", ["sweep", "--spec", "spec.toml"], _message, {"spec.toml": _spec})
+for _command in ("check", "margins", "codegen"):  # C6: a wrong length refused by every command, not only simulate
+    case(f"round 2: {_command} with an x0 of 3 entries (C6)", [_command, "config.toml"] + (["--out", "gen"]
+         if _command == "codegen" else []), r"simulation.x0 must have 2 entries; got shape \(3,\)",
+         {"config.toml": cfg(simulation={"x0": [0.0, 0.0, 0.0]})})
+case("round 2: check with an amplitude of 2 entries for 1 input (C6)", ["check", "config.toml"],
+     r"reference.amplitude must", {"config.toml": cfg(reference={"amplitude": [1.0, 2.0]})}, api="check")
+case("round 2: check with a state_box of 3 entries (C6)", ["check", "config.toml"],
+     r"check.state_box must", {"config.toml": cfg(check={"state_box": [1.0, 1.0, 1.0]})}, api="check")
 case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
      {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
 case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",

@@ -55,7 +55,7 @@ MORE = [
                                         "B_1": [[1.0], [0.0]], "C": [[0.0, 1.0]]}),  # C = e_2 (e_1: H1(0) = 2.5e-11, refused first)
      r"Phi\(Ts\) is singular .* aliases onto 2 pi j k / Ts", "check"),
     ("run too long", dict(simulation={"t_final": 1e9}), r"1e\+12 samples, more than the limit of 1e\+08: shorten the run", "simulate"),
-    ("rows too large", dict(simulation={"t_final": 9e4}, plant={"A_m": np.diag(-np.arange(1.0, 41.0)).tolist(), "B_1": np.eye(40)[:, :2].tolist(), "C": np.eye(40)[:2].tolist()}), r"would need .* GB \(limit 4 GB\); shorten the run", "simulate"),
+    ("rows too large", dict(simulation={"t_final": 9e4, "x0": [0.0] * 40}, plant={"A_m": np.diag(-np.arange(1.0, 41.0)).tolist(), "B_1": np.eye(40)[:, :2].tolist(), "C": np.eye(40)[:2].tolist()}), r"would need .* GB \(limit 4 GB\); shorten the run", "simulate"),
     ("delay longer than run", dict(uncertainty={"input_delay": 0.4}, simulation={"t_final": 0.3}),
      r"uncertainty.input_delay \(0.4 s\) must be shorter than the run \(0.3 s\)", "simulate"),
     ("state box negative", dict(check={"state_box": [1.0, -1.0]}), r"check.state_box must be positive", "check"),
