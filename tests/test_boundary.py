@@ -583,6 +583,13 @@ case("round 2: check with an amplitude of 2 entries for 1 input (C6)", ["check",
      r"reference.amplitude must", {"config.toml": cfg(reference={"amplitude": [1.0, 2.0]})}, api="check")
 case("round 2: check with a state_box of 3 entries (C6)", ["check", "config.toml"],
      r"check.state_box must", {"config.toml": cfg(check={"state_box": [1.0, 1.0, 1.0]})}, api="check")
+for _what, _unc, _message in [  # C6: codegen refuses the uncertainty every other command refuses
+    ("f1 reading x[5] of 2 states", {"f1": "x[5]"}, r"uncertainty.f1: x\[5\] is out of range"),
+    ("f1 of 3 entries for 1 input", {"f1": [0.1, 0.2, 0.3]}, r"uncertainty.f1"),
+    ("input_gain of the wrong shape", {"input_gain": [[1.0, 0.0], [0.0, 1.0]]}, r"uncertainty.input_gain must be"),
+]:
+    case(f"round 2: codegen with {_what} (C6)", ["codegen", "config.toml", "--out", "gen"], _message,
+         {"config.toml": cfg(uncertainty=_unc)})
 case("round 2: check of a 3 s input delay", ["check", "config.toml"], r"needs a delay line of 3000 samples",
      {"config.toml": cfg(uncertainty={"input_delay": 3.0})}, api="check")
 case("round 2: margins of a 3 s input delay", ["margins", "config.toml"], r"needs a delay line of 3000 samples",

@@ -325,10 +325,15 @@ def generate_config(config, out_dir: str | Path, *, law: str | None = None, pref
     from ..config import require_config
 
     require_config(config, "generate_config")
+    from ..design.build import design_from_config
+    from ..plant.true_plant import true_plant_from_config
+
     c = config.controller
+    design = design_from_config(config)
+    true_plant_from_config(config, design)  # not generated, but checked: every command refuses the same config
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UnstableRealisationWarning)  # refused or stated in the header
-        controller = controller_from_config(config, law)
+        controller = controller_from_config(config, law, design=design)
     info = {"name": config.name, "hash": config_hash(config), "omega_matched": c.omega_matched,
             "omega_unmatched": c.omega_unmatched, "filter_order": c.filter_order, "notes": _trim_notes(config)}
     return generate(controller, out_dir, prefix=prefix, real=real, form=form, info=info, target=target, force=force,
