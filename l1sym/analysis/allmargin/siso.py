@@ -40,11 +40,13 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
     dict
         The keys of :func:`allmargin` for one channel.
     """
-    from scipy.optimize import brentq  # lazy: `import l1sym` stays light
     loop = as_loop(loop)
     if loop.m != 1:
         raise DimensionError(f"siso_margins needs a single-input loop; got {loop.m} inputs (use allmargin)")
     dt = loop.dt
+    if (delay_model is not None or delay_loop is not None) and not dt:
+        raise ConfigError("delay_model and delay_loop are for discrete loops (a closed-loop state matrix or a loop "
+                          "per delay); a continuous loop's delay margin PM / omega is already exact")
     poles = loop.closed_poles(1.0)
     meas = stability_measure(poles, dt)
     bf, n_unstable = boundary_frequencies(loop)
@@ -64,9 +66,46 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
         return out
     notes: list[str] = []
     r = loop_response(loop, omega)
-    w, L, seg, one, L_end = r["w"], r["L"], r["seg"], r["one"], r["ends"]
+    gm = _gain_margins(loop, r, n_unstable, notes)
+    gcs = _gain_crossovers(r)
+    worst = min(gcs, key=lambda c: abs(c["phase_margin_deg"])) if gcs else None
+    dms = [c["delay_margin_s"] for c in gcs if c["delay_margin_s"] is not None]
+    dm_freq = min(dms) if dms else None
+    dm, method = _delay_margin(loop, r, gcs, dm_freq, delay_model, delay_loop, channel, notes)
+    if not gcs:
+        notes.append("no gain crossover (|L| < 1 at every frequency or > 1 at every one): phase and delay margins "
+                     "are unbounded")
+    if gm["upper"] is None:
+        notes.append("no finite upper gain margin: the loop stays stable for every larger gain")
+    upper, lower, cand_w, crossings = gm["upper"], gm["lower"], gm["cand_w"], gm["crossings"]
+    out.update({
+        "gain_margin": upper, "gain_margin_lower": lower,
+        "gain_margin_db": 20.0 * math.log10(upper) if upper else None,
+        "gain_margin_rad_s": cand_w.get(upper) if upper is not None else None,
+        "gain_margin_lower_rad_s": cand_w.get(lower) if lower else None,
+        "phase_crossover_rad_s": [float(t) for t in gm["critical"]] or None,
+        "phase_crossovers": [{"rad_s": float(t), "gain": -1.0 / re} for t, re in sorted(crossings)
+                             if re != 0 and np.isfinite(re) and (GAIN_MIN <= abs(1.0 / re) <= GAIN_MAX)],
+        "gain_crossovers": gcs,
+        "phase_margin_deg": worst["phase_margin_deg"] if worst else None,
+        "crossover_rad_s": worst["rad_s"] if worst else None,
+        "delay_margin_s": dm, "delay_margin_freq_s": dm_freq, "delay_margin_method": method,
+        "disk_margin": _disk_margin(r, bf),
+    })
+    if dt:
+        out["delay_margin_samples"] = dm / dt if dm is not None else None
+    out["evidence"] = "; ".join(notes)
+    return out
 
-    # -- gain margins ------------------------------------------------------------------------------------------
+
+def _gain_margins(loop, r: dict, n_unstable: int, notes: list[str]) -> dict[str, Any]:
+    """The upper and lower gain margins of a stable loop, decided by closed-loop eigenvalues between the
+    candidate gains ``-1/Re L`` at the phase crossings (and the grid's ends): ``{upper, lower, cand_w,
+    crossings, critical}`` (``upper`` None: unbounded; ``lower`` 0: none)."""
+    from scipy.optimize import brentq  # lazy: `import l1sym` stays light
+
+    dt = loop.dt
+    w, L, seg, one, L_end = r["w"], r["L"], r["seg"], r["one"], r["ends"]
     phase_x = _sign_roots(lambda t: one(t).imag, w, L.imag, seg, PHASE_NOISE * np.abs(L))
     crossings = [(t, one(t).real) for t in phase_x] + [(e, v.real) for e, v in L_end.items()]
     pairs, dropped = [], []
@@ -114,11 +153,15 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
         notes.append(f"the open loop has {n_unstable} unstable pole(s), yet no lower gain margin above {GAIN_MIN:g}")
     crit = [t for t, re in crossings if upper is not None and re < 0
             and abs(-1.0 / re - upper) <= 1e-9 * upper]
+    return {"upper": upper, "lower": lower, "cand_w": cand_w, "crossings": crossings, "critical": crit}
 
-    # -- gain crossovers: phase and delay margins --------------------------------------------------------------
-    gx = gain_crossings(r)  # with an exact end where |L| = 1 to rounding (MATLAB reports PM there)
+
+def _gain_crossovers(r: dict) -> list[dict[str, Any]]:
+    """Phase and frequency-domain delay margins at every gain crossover (an exact end where |L| = 1 to
+    rounding included: MATLAB reports PM there)."""
+    one = r["one"]
     gcs = []
-    for t in gx:
+    for t in gain_crossings(r):
         v = one(t)
         pm = _wrap_deg(180.0 + math.degrees(np.angle(v)))
         lag = math.radians(pm % 360.0)  # phase lag (rad) that puts L on -1
@@ -129,9 +172,13 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
         else:
             dmt = lag / t
         gcs.append({"rad_s": float(t), "phase_margin_deg": pm, "delay_margin_s": dmt})
-    worst = min(gcs, key=lambda c: abs(c["phase_margin_deg"])) if gcs else None
-    dms = [c["delay_margin_s"] for c in gcs if c["delay_margin_s"] is not None]
-    dm_freq = min(dms) if dms else None
+    return gcs
+
+
+def _delay_margin(loop, r: dict, gcs, dm_freq, delay_model, delay_loop, channel: int, notes: list[str]):
+    """``(delay_margin_s, method)``: exact from ``delay_loop`` or ``delay_model`` when given, else the
+    frequency-domain ``PM / omega`` (with a note where ``|L| >= 1`` at the Nyquist frequency, which it misses)."""
+    dt, L_end = loop.dt, r["ends"]
     dm, method = dm_freq, ("PM / omega at each gain crossover (exact for a continuous loop)" if not dt else
                            "PM / omega at each gain crossover (the delay e^(-j omega tau); exact for whole samples of "
                            "delay while |L| < 1 at the Nyquist frequency)")
@@ -146,9 +193,6 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
             txt += (f": the loop is unstable with {first} whole sample(s) of delay, less than PM / omega = "
                     f"{dm_freq / dt:.4g} samples (the frequency-domain delay margin is not conservative here)")
         notes.append(txt)
-    if (delay_model is not None or delay_loop is not None) and not dt:
-        raise ConfigError("delay_model and delay_loop are for discrete loops (a closed-loop state matrix or a loop "
-                          "per delay); a continuous loop's delay margin PM / omega is already exact")
     if delay_loop is not None:
         dm, ev = crossing_delay_margin(delay_loop, channel, dt)
         method = ("exact input delay (delay_loop): the first tau = k dt + delta at which z^-k L_delta puts a "
@@ -160,13 +204,12 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
         method = "exact input delay (delay_model): largest tau with the closed loop stable on [0, tau)"
         if ev:
             notes.append(ev)
-    if not gcs:
-        notes.append("no gain crossover (|L| < 1 at every frequency or > 1 at every one): phase and delay margins "
-                     "are unbounded")
-    if upper is None:
-        notes.append("no finite upper gain margin: the loop stays stable for every larger gain")
+    return dm, method
 
-    # -- disk margin --------------------------------------------------------------------------------------------
+
+def _disk_margin(r: dict, bf: np.ndarray) -> dict[str, Any]:
+    """The balanced disk margin: ``alpha = 1 / max |1/(1 + L) - 1/2|``, the peak refined between grid points."""
+    w, L, seg, one, L_end = r["w"], r["L"], r["seg"], r["one"], r["ends"]
     with np.errstate(divide="ignore", invalid="ignore"):  # L = -1 exactly is a closed-loop pole on the boundary
         dev_vals = np.abs(1.0 / (1.0 + L) - 0.5)
     dev = lambda t: float(abs(1.0 / (1.0 + one(t)) - 0.5))  # noqa: E731
@@ -176,22 +219,4 @@ def siso_margins(loop, *, delay_model: Callable | None = None, channel: int = 0,
         peak = max(peak, 0.5)  # S -> 0 at a boundary pole: |S - 1/2| -> 1/2 there
     disk = disk_from_alpha(1.0 / peak if peak > 0 else None)
     disk["rad_s"] = t_peak
-
-    out.update({
-        "gain_margin": upper, "gain_margin_lower": lower,
-        "gain_margin_db": 20.0 * math.log10(upper) if upper else None,
-        "gain_margin_rad_s": cand_w.get(upper) if upper is not None else None,
-        "gain_margin_lower_rad_s": cand_w.get(lower) if lower else None,
-        "phase_crossover_rad_s": [float(t) for t in crit] or None,
-        "phase_crossovers": [{"rad_s": float(t), "gain": -1.0 / re} for t, re in sorted(crossings)
-                             if re != 0 and np.isfinite(re) and (GAIN_MIN <= abs(1.0 / re) <= GAIN_MAX)],
-        "gain_crossovers": gcs,
-        "phase_margin_deg": worst["phase_margin_deg"] if worst else None,
-        "crossover_rad_s": worst["rad_s"] if worst else None,
-        "delay_margin_s": dm, "delay_margin_freq_s": dm_freq, "delay_margin_method": method,
-        "disk_margin": disk,
-    })
-    if dt:
-        out["delay_margin_samples"] = dm / dt if dm is not None else None
-    out["evidence"] = "; ".join(notes)
-    return out
+    return disk
