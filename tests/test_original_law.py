@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 import scipy.signal
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, example, given, settings, strategies as st
 
 from l1sym.errors import DimensionError, RealisationError, UnstableRealisationWarning
 from l1sym.design.blocks import Block
@@ -240,6 +240,7 @@ def test_single_input_equals_the_polynomial_realisation(what, plant, omega, orde
 @settings(max_examples=30, deadline=None)
 @given(st.integers(3, 7), st.integers(1, 3), st.lists(st.integers(1, 3), min_size=3, max_size=3),
        st.floats(5.0, 50.0), st.integers(0, 10_000))
+@example(5, 2, [3, 2, 1], 5.0, 743)   # found by hypothesis: cond(H1(100j)) ~ 4e4
 def test_random_square_plants(n, m, rdeg, omega, seed):
     """Random Hurwitz A_m, C, and B_1 columns of relative degree 1-3 (column i in the null space of
     C, C A, ..., C A^(r_i - 2)): each row's degree equals the growth of |row(j w)|, and with those orders
@@ -266,8 +267,13 @@ def test_random_square_plants(n, m, rdeg, omega, seed):
     freqs = np.logspace(-1, 2, 12)
     refs = [reference(model, omega, orders, 1j * w) for w in freqs]
     scale = max(np.linalg.norm(g, 2) for g in refs)
-    err = max(np.linalg.norm(block.frequency_response(1j * w) - g, 2) for w, g in zip(freqs, refs))
-    assert err <= 1e-10 * scale
+    # the complex reference inverts H1(jw) itself: its own forward error is ~ cond(H1(jw)) eps |g|, which near
+    # 100 rad/s (cond ~ 4e4 for n = 5, m = 2, rdeg (2, 1), seed 743) exceeds 1e-10 of the largest value
+    eps = np.finfo(float).eps
+    for w, g in zip(freqs, refs):
+        H1 = model.C @ np.linalg.solve(1j * w * np.eye(n) - model.A_m, model.B_1)
+        allowed = 1e-10 * scale + 100 * eps * np.linalg.cond(H1) * np.linalg.norm(g, 2)
+        assert np.linalg.norm(block.frequency_response(1j * w) - g, 2) <= allowed, w
 
 
 # -- minimality --------------------------------------------------------------------------------------
