@@ -380,8 +380,8 @@ def targets(seed: dict, size: dict, swp: dict, dec: list, mg: dict) -> list[list
          _status(npz_write <= 0.3)],
         ["`--decimate K` memory", "~ samples / K",
          f"{last[2]:.3g} MB fixed + {first[2] - last[2]:.3g} MB / K (K = 1: {first[2]:.3g} MB, K = 10: "
-         f"{dec[1][2]:.3g} MB; ratio of the parts above the fixed one {scaling:.1f} for 10x K)",
-         _status(5 <= scaling <= 20)],
+         f"{dec[1][2]:.3g} MB: the part above the fixed one falls {scaling:.1f}x for 10x K)",
+         _status(scaling >= 8)],
         ["`margins`, seed, whole command", "<= 0.5 s", f"{mg['command'][0]:.3g} s", _status(mg["command"][0] <= 0.5)],
         ["`allmargin` of a 32-state loop, in-process", "<= 0.2 s", f"{mg['allmargin32'][0]:.3g} s",
          _status(mg["allmargin32"][0] <= 0.2)],
