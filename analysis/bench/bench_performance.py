@@ -168,7 +168,8 @@ def seed_section(work: Path) -> dict:
     js = timed_command(L1SYM + ["simulate", str(cfg_path), "--json", "run.json"], work, 2)
     npz = timed_command(L1SYM + ["simulate", str(cfg_path), "--npz", "run.npz"], work)
     anchors = library_anchors(base, matrices)
-    return {"samples": samples, "err": err, "fair_us": fair_us, "inproc": (med, lo, hi), "run_ns": run_ns,
+    encoders = encoder_times(res)
+    return {"encoders": encoders, "samples": samples, "err": err, "fair_us": fair_us, "inproc": (med, lo, hi), "run_ns": run_ns,
             "build_s": res.info["build_s"], "second_cache": second.info["compile_cache"],
             "second_compile_s": second.info["compile_s"], "whole": whole, "json": js, "npz": npz,
             "json_mb": (work / "run.json").stat().st_size / 1e6, "anchors": anchors}
@@ -206,6 +207,18 @@ def cold_cache():
                 os.environ.pop("L1SYM_CACHE_DIR")
             else:
                 os.environ["L1SYM_CACHE_DIR"] = old
+
+
+def encoder_times(res) -> tuple[float, float]:
+    """ns per number of orjson and of the standard library's encoder on the run's x and u_a rows."""
+    import json
+
+    import orjson
+
+    block = np.ascontiguousarray(np.hstack([res.x, res.u_a, res.sigma_hat])[:200_000])
+    (_, t_or, _, _), (_, t_js, _, _) = (timed(lambda: orjson.dumps(block, option=orjson.OPT_SERIALIZE_NUMPY), 3),
+                                        timed(lambda: json.dumps(block.tolist(), separators=(",", ":")), 3))
+    return 1e9 * t_or / block.size, 1e9 * t_js / block.size
 
 
 # -- 2. plant size -------------------------------------------------------------------------------------------------------
@@ -427,9 +440,10 @@ def report(seed: dict, size: dict, rk4: list, swp: dict, dec: list, mg: dict) ->
         "library per loop shape cached by content, the coefficients passed as arguments.", "",
         "Whole commands (own process, warm cache; peak memory of the process):", "",
         markdown_table(["command", "median s", "min", "max", "peak MB"], cmd_rows),
-        f"The JSON file is {seed['json_mb']:.0f} MB; its rows are streamed by the standard library's C encoder in "
-        "blocks, so memory stays near the result's arrays. The time of `--json` is the encoder's float formatting "
-        "(about 0.1-0.3 us per number here).", "",
+        f"The JSON file is {seed['json_mb']:.0f} MB; its rows are streamed in blocks, so memory stays near the "
+        "result's arrays. The numbers are written by orjson (shortest round-trip text, non-finite as null): "
+        f"{seed['encoders'][0]:.3g} ns per number against {seed['encoders'][1]:.3g} ns for the standard library's "
+        "C encoder on the same rows (`json.dumps` of `tolist()`, what `--json` used before), measured here.", "",
         "## 2. Plant size", "",
         f"Random stable n-state designs (1 input for n = 2, else 2), dcgain, {size['k']:.0e} samples. `jit` is the "
         "loop as unrolled CasADi SX compiled by gcc (the path before the kernel; still the path of integrated "

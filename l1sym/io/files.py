@@ -230,15 +230,19 @@ _BLOCK = 20_000
 
 
 def write_rows_json(fh: IO, arr: np.ndarray) -> None:
-    """``arr`` (1-D, or rows of a 2-D array) as a JSON array, streamed in blocks; non-finite values ``null``."""
+    """``arr`` (1-D, or rows of a 2-D array) as a JSON array, streamed in blocks; non-finite values ``null``.
+
+    The numbers are written by orjson (the shortest text that reads back to the same double, as Python's
+    ``repr``; NaN and infinities as ``null``), about ten times faster than the standard library's encoder,
+    whose float formatting was the whole cost of a long run's ``--json`` (reports/performance.md).
+    """
+    import orjson  # lazy: only the writers need it
+
     arr = np.asarray(arr, dtype=float)
     fh.write("[")
     for s in range(0, arr.shape[0], _BLOCK):
-        block = arr[s:s + _BLOCK]
-        if np.isfinite(block).all():
-            text = json.dumps(block.tolist(), separators=(",", ":"))
-        else:
-            text = json.dumps(jsonable(block.tolist()), separators=(",", ":"), allow_nan=False)
+        block = np.ascontiguousarray(arr[s:s + _BLOCK])   # orjson takes C-contiguous arrays only
+        text = orjson.dumps(block, option=orjson.OPT_SERIALIZE_NUMPY).decode("ascii")
         if s:
             fh.write(",")
         fh.write(text[1:-1])
