@@ -115,14 +115,17 @@ def test_batch_with_per_run_coefficients_equals_single_runs(seed):
     assert plant.n_theta == 3
     loop, plan = loop_function(plant, ctrl, lags=3, per_run=True)
     form = affine_coefficients(loop, plan.per_run)
-    theta = np.array([[0.05, 0.001, 1.0], [-0.1, 0.002, 0.7], [0.02, -0.001, 1.2]])
-    tau = np.array([0.0, 1.3e-3, 2.9e-3])
+    theta = np.array([[0.05, 0.001, 1.0], [-0.1, 0.002, 0.7], [0.02, -0.001, 1.2], [0.0, 0.0, 0.9],
+                      [0.03, 0.003, 1.1], [-0.02, 0.0, 0.8]])
+    tau = np.array([0.0, 1.3e-3, 2.9e-3, 0.4e-3, 2.0e-3, 1.0e-3])
+    B = len(tau)                                      # more runs than the kernel's group (RUN_GROUP = 4)
     omega = per_run_data(plant, plan, theta, tau, ctrl.Ts)
     z0 = np.concatenate([np.zeros(2), ctrl.initial_state(), np.zeros(3)])
     t, r = np.zeros((1, 400)), np.ones((1, 400))
-    batch = AffineRunner(form, form.evaluate(omega), 400, batch=3)
-    zb, rows = batch(np.tile(z0[:, None], (1, 3)), t, r)
-    for j in range(3):
+    batch = AffineRunner(form, form.evaluate(omega), 400, batch=B)
+    assert batch._diff is not None                    # the drawn input gain: rows shared but u's, per run
+    zb, rows = batch(np.tile(z0[:, None], (1, B)), t, r)
+    for j in range(B):
         single = AffineRunner(form, tuple(c[j] for c in form.evaluate(omega)), 400)
         zs, rs = single(z0, t, r)
         assert _rel(rows[j], rs[0]) < 1e-13 and _rel(zb[:, j], zs[:, 0]) < 1e-13

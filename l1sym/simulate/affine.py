@@ -39,6 +39,7 @@ KERNEL = r"""
 #define NF {nf}
 #define IB {ib}   /* rows per register block */
 #define S {s}     /* independent accumulators per block (hide the add latency of small blocks) */
+#define GROUP {group}   /* runs advanced together when each has its own coefficients */
 #define W (NZ + NR + 1)   /* a stored row: z_k, r_k, 1 (the operand of the rows product) */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
 #define L1_CLONES __attribute__((target_clones("arch=haswell", "default")))
@@ -55,10 +56,14 @@ L1_CLONES
 void l1sym_affine(long K, long B, long per_run, const double *M, const double *N, const double *b,
                   const double *R, const double *F, double *z, double *Z, const long *js, const long *je)
 {{
-  /* sample-major, run-minor: the runs' chains are independent, so the CPU overlaps them */
+  /* runs in groups of G, sample-major inside a group: the group's chains are independent, so the CPU overlaps
+     them, and with per-run coefficients the group's M stay in L1 (all B runs' M did not) */
+  const long G = per_run ? GROUP : B;
+  for (long g0 = 0; g0 < B; g0 += G) {{
+  const long g1 = g0 + G < B ? g0 + G : B;
   for (long k = 0; k < K; ++k) {{
     const double *rk = R + k * NR;
-    for (long run = 0; run < B; ++run) {{
+    for (long run = g0; run < g1; ++run) {{
       const long o = per_run ? run : 0;
       const double *Mr = M + o * NZ * NZ, *Nr = N + o * NZ * NR, *br = b + o * NZ;
       double *x = z + run * NZ, *Zk = Z + (run * K + k) * W;
@@ -97,8 +102,12 @@ void l1sym_affine(long K, long B, long per_run, const double *M, const double *N
       memcpy(x, w, sizeof w);
     }}
   }}
+  }}
 }}
 """
+#: Runs advanced together by the kernel when each has its own coefficients (a sweep's batch): their M stay in
+#: L1 while the CPU overlaps their independent chains.
+RUN_GROUP = 4
 #: -O3 vectorises the register blocks; the AVX2 clone contracts into FMA.
 KERNEL_FLAGS = ("-O3",)
 
@@ -241,7 +250,7 @@ class AffineRunner:
         self._nzp, self._ib = nzp, ib
         self._Z = np.zeros((self.batch, self.chunk, nzp + form.n_r + 1))
         self._z = np.zeros((self.batch, nzp))
-        source = KERNEL.format(nz=nzp, nr=form.n_r, nf=max(form.n_f, 1), ib=ib, s=acc)
+        source = KERNEL.format(nz=nzp, nr=form.n_r, nf=max(form.n_f, 1), ib=ib, s=acc, group=RUN_GROUP)
         with library(f"l1sym_affine_{nzp}_{form.n_r}_{form.n_f}", source, flags=KERNEL_FLAGS,
                      stats=stats) as path:
             self._lib = ctypes.CDLL(str(path))
@@ -274,8 +283,15 @@ class AffineRunner:
         rows[..., :nz] = C
         rows[..., nzp:nzp + form.n_r] = D
         rows[..., -1] = e.reshape(lead + (form.n_row,))
-        if self.per_run and np.all(rows == rows[:1]):                # rows alike for every run: one product
-            rows = rows[0]
+        self._diff = None                                            # rows that differ from run to run
+        if self.per_run:
+            differ = np.flatnonzero(np.any(rows != rows[:1], axis=(0, 2)))
+            if differ.size < form.n_row:
+                # one product for the batch with run 0's rows, then the few rows that differ per run (a drawn
+                # input gain changes the total input u only); in Schur coordinates every row differs: per run
+                self._diff = ((differ, np.ascontiguousarray(np.swapaxes(rows[:, differ], -1, -2)))
+                              if differ.size else None)
+                rows = rows[0]
         self._C = rows
         self._js, self._je = _extents(np.swapaxes(self._M, -1, -2), self._ib)
 
@@ -310,5 +326,8 @@ class AffineRunner:
                 np.matmul(self._Z[j], self._C[j].T, out=rows[j])
         else:
             rows = (self._Z.reshape(-1, W) @ self._C.T).reshape(self.batch, K, -1)
+            if self._diff is not None:
+                differ, C_run = self._diff
+                rows[:, :, differ] = np.matmul(self._Z, C_run)       # (batch, K, W) @ (batch, W, rows differing)
         z_end = self._from_kernel(self._z[:, :nz])
         return z_end.T.copy(), rows
