@@ -25,6 +25,7 @@ import warnings
 import numpy as np
 
 from .errors import L1symError
+from .io import files as _files  # noqa: F401  (orjson loaded now, under the start-up signal handlers: see io/files)
 from .io.text import shorten
 
 __all__ = ["main", "build_parser"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import os
 import re
+import signal
 import stat
 import tempfile
 import time
@@ -829,7 +830,8 @@ def test_a_signal_while_the_console_script_imports_is_one_line(tmp_path, signame
         "sys.exit(main())\n")
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = {**os.environ, "PYTHONPATH": root}
+    # SIGINT at its default in the child (a CI job run in the background inherits it ignored, and Python keeps it so)
     run = subprocess.run([sys.executable, str(script), "check"], cwd=tmp_path, env=env, capture_output=True,
-                         text=True, timeout=120)
+                         text=True, timeout=120, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert run.returncode == status, run.stderr
     assert run.stderr.splitlines() == [f"l1sym: {word}; nothing written"]

@@ -24,6 +24,10 @@ from pathlib import Path
 from typing import Any, IO
 
 import numpy as np
+# orjson at import, not lazily at the first write: a Ctrl-C whose KeyboardInterrupt is raised while orjson's
+# extension initialises crashes the interpreter (SIGSEGV, orjson 3.8 to 3.13; found by tests/test_signals.py);
+# at start-up the console script's signal handlers leave without raising (l1sym._startup)
+import orjson
 
 from ..errors import ConfigError
 
@@ -236,8 +240,6 @@ def write_rows_json(fh: IO, arr: np.ndarray) -> None:
     ``repr``; NaN and infinities as ``null``), about ten times faster than the standard library's encoder,
     whose float formatting was the whole cost of a long run's ``--json`` (reports/performance.md).
     """
-    import orjson  # lazy: only the writers need it
-
     arr = np.asarray(arr, dtype=float)
     fh.write("[")
     for s in range(0, arr.shape[0], _BLOCK):
