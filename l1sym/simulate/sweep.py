@@ -226,7 +226,7 @@ def _task_runner(loop, plan, task: dict[str, Any], B: int, k: int):
     if task["jit"] and plan.integrator == "exact-zoh" and kernel_available():
         form = affine_coefficients(loop, plan.per_run)
         if form is not None:
-            return AffineRunner(form, None, min(k, affine_chunk(form.n_z)), batch=B), form
+            return AffineRunner(form, None, min(k, affine_chunk(form.n_z, B)), batch=B), form
     backend = "jit" if task["jit"] and plan.integrator != "cvodes" else "vm"
     chunk = min(k, CHUNK if backend == "jit" else CHUNK_VM)
     return chunk_function(loop, chunk, batch=B, backend=backend), None
