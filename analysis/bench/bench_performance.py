@@ -451,8 +451,11 @@ def report(seed: dict, size: dict, rk4: list, swp: dict, dec: list, mg: dict) ->
         markdown_table(["n", "loop states", "l1sym us / sample", "fair numpy us / sample", "ratio", "build s",
                         "cold build s", "jit (SX)", "fair vs l1sym"], size_rows),
         "Per-sample cost grows like the dense product (loop states squared; above 16 states the kernel runs in "
-        "real Schur coordinates, about half the products), the build stays near constant: the library depends on "
-        "the loop's shape only.", "",
+        "real Schur coordinates, about half the products). The kernel's library depends on the loop's shape only "
+        "(compiled once per shape: the cold column); the rest of the build is the graph and its affine form, "
+        "symbolic Jacobians of the unrolled loop, which grow with the size: "
+        f"{size['rows'][0]['build']:.3g} s at {size['rows'][0]['nz']} loop states, "
+        f"{size['rows'][-1]['build']:.3g} s at {size['rows'][-1]['nz']}.", "",
         "Integrated plants (a state-dependent f, so not affine: RK4, unrolled SX, cold cache):", "",
         markdown_table(["n", "integrator", "substeps", "compile s", "run us / sample"], rk4),
         "Their gcc time grows faster than the code (loops above 64 states compile with -O1). An MX loop that calls "
