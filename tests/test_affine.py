@@ -190,3 +190,16 @@ def test_simulate_runs_blas_on_one_thread(monkeypatch):
     monkeypatch.setattr(cl, "run_chunks", recording)
     cl.simulate_config(default_config().replace(simulation={"t_final": 0.1}))
     assert seen and set(seen) == {1}
+
+
+def test_rows_written_in_place_equal_the_copied_rows(monkeypatch):
+    """A single run's chunks write their rows straight into the result (no copy); the rows are the same
+    doubles as through the copy, whole chunks and the partial last one alike."""
+    from l1sym.simulate.affine import AffineRunner as Runner
+
+    cfg = default_config().replace(simulation={"t_final": 40.0})      # 40,001 samples: several chunks + a part
+    direct = simulate_config(cfg)
+    monkeypatch.setattr(Runner, "writes_into", False)
+    copied = simulate_config(cfg)
+    for key in ("x", "y", "u_a", "sigma_hat", "u"):
+        assert np.array_equal(getattr(direct, key), getattr(copied, key)), key

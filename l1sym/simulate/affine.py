@@ -242,6 +242,9 @@ class AffineRunner:
     (``schur=None``; True or False to force it).
     """
 
+    #: ``run(..., out=)`` writes a chunk's rows into the caller's buffer (:func:`l1sym.simulate.runner.run_chunks`)
+    writes_into = True
+
     def __init__(self, form: AffineLoop, coefficients: tuple[np.ndarray, ...] | None, chunk: int, *,
                  batch: int = 1, stats: dict | None = None, schur: bool | None = None):
         self.form, self.chunk, self.batch = form, int(chunk), int(batch)
@@ -311,7 +314,10 @@ class AffineRunner:
             return zeta
         return np.einsum("...ij,...j->...i", self._Q, zeta) if self.per_run else zeta @ self._Q.T
 
-    def __call__(self, z0: np.ndarray, t: np.ndarray, r: np.ndarray, c: np.ndarray | None = None):
+    def __call__(self, z0: np.ndarray, t: np.ndarray, r: np.ndarray, c: np.ndarray | None = None, *,
+                 out: np.ndarray | None = None):
+        """``(z_end, rows)`` of one chunk; ``out`` (C-contiguous ``(batch, chunk, n_row)``, shared rows) receives
+        the rows in place of a new array (a single run's result buffer: no copy of its rows)."""
         K, nz = self.chunk, self.form.n_z
         self._z[:, :nz] = self._to_kernel(np.asarray(z0, dtype=float).reshape(nz, self.batch).T)
         R = np.ascontiguousarray(np.asarray(r, dtype=float).reshape(self.form.n_r, K).T)
@@ -326,6 +332,9 @@ class AffineRunner:
             rows = np.empty((self.batch, K, self.n_row))
             for j in range(self.batch):
                 np.matmul(self._Z[j], self._C[j].T, out=rows[j])
+        elif out is not None and self._diff is None:
+            np.matmul(self._Z.reshape(-1, W), self._C.T, out=out.reshape(-1, self.n_row))
+            rows = out
         else:
             rows = (self._Z.reshape(-1, W) @ self._C.T).reshape(self.batch, K, -1)
             if self._diff is not None:

@@ -122,16 +122,22 @@ def run_chunks(run, z0: np.ndarray, samples: int, inputs: Callable[[int, int], l
     rows = np.empty((batch, kept, width))  # filled as the chunks come; a run stopped early gets NaN below
     z = np.asarray(z0, dtype=float).reshape(-1, batch)
     buffers = [np.zeros((rows_in, chunk)) for rows_in in run.input_rows]
+    # every row of every sample kept, one run: a whole chunk's rows go straight into the result (no copy)
+    direct = (decimate == 1 and batch == 1 and width == n_row and isinstance(keep_rows, slice)
+              and getattr(run, "writes_into", False))
     done = 0
     for s in range(0, samples, chunk):
         e = min(s + chunk, samples)
         for buf, col in zip(buffers, inputs(s, e)):
             buf[:, :e - s] = col
             buf[:, e - s:] = col[:, -1:]  # a partial last chunk is padded: those samples are computed and dropped
-        z_end, out = run(z, *buffers)
-        first = -(-s // decimate)
-        picked = out[:, first * decimate - s:e - s:decimate, keep_rows]
-        rows[:, first:first + picked.shape[1]] = picked
+        if direct and e - s == chunk:
+            z_end, out = run(z, *buffers, out=rows[:, s:e])
+        else:
+            z_end, out = run(z, *buffers)
+            first = -(-s // decimate)
+            picked = out[:, first * decimate - s:e - s:decimate, keep_rows]
+            rows[:, first:first + picked.shape[1]] = picked
         z = z_end.reshape(-1, batch).copy()
         done = e
         if watch is not None and watch(s, out[:, :e - s]):
