@@ -4,6 +4,8 @@ Second methods: ``reference_impl.simulate_reference`` (scipy ``expm`` discretisa
 predictor, SPEC §4 semantics, a Python loop) for exactness; the loop Function compiled as CasADi SX
 (``backend = 'jit'``: the same graph, unrolled scalar code) for the kernel; RK4 for the integrator choice.
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -87,7 +89,7 @@ def test_affine_path_equals_rk4(seed):
 
 
 def test_schur_coordinates_change_nothing_but_rounding():
-    """A 12-state 2-input dcgain loop (n_z = 12 + 12 + 14 > SCHUR_MIN) run in Schur coordinates, in the
+    """A 12-state 2-input dcgain loop (n_z = 12 + 12 + 14) run in Schur coordinates (forced), in the
     original ones, and as CasADi SX."""
     cfg = _random_case(12, 2)
     a = simulate_config(cfg)
@@ -203,3 +205,15 @@ def test_rows_written_in_place_equal_the_copied_rows(monkeypatch):
     copied = simulate_config(cfg)
     for key in ("x", "y", "u_a", "sigma_hat", "u"):
         assert np.array_equal(getattr(direct, key), getattr(copied, key)), key
+
+
+def test_a_fractional_delay_on_the_lateral_original_loop_equals_the_graphs_loop():
+    """Hostile pass H3-1: the two-input lateral case, original law, input delay 1.5 Ts (17 loop states): the
+    kernel's run equals the loop Function evaluated by CasADi's VM to rounding (Schur coordinates gave 2.8e-8)."""
+    from l1sym.config import load_config
+
+    path = Path(__file__).resolve().parent.parent / "analysis" / "cases" / "lateral_beta_phi.toml"
+    cfg = load_config(path).replace(simulation={"t_final": 1.0}, uncertainty={"input_delay": 0.0015})
+    a, b = simulate_config(cfg, "original"), simulate_config(cfg, "original", backend="vm")
+    assert a.info["backend"] == "affine" and a.info["loop_states"] > 16
+    assert np.max(np.abs(a.u_a - b.u_a)) <= 1e-12 * np.max(np.abs(b.u_a))

@@ -204,10 +204,13 @@ def affine_coefficients(loop: ca.Function, n_param: int = 0) -> AffineLoop | Non
     return AffineLoop(fun, nz, m, int(row.numel()), n_f)
 
 
-#: Loops with more states than this run in real Schur coordinates (``M = Q T Q^T``, T quasi-triangular:
-#: half the products per sample; Q orthogonal, so no accuracy is lost).  Below it the transform's
-#: rows product costs more than it saves (measured in ``analysis/bench/bench_performance.py``).
-SCHUR_MIN = 16
+#: Loops with more states than this would run in real Schur coordinates (``M = Q T Q^T``, T quasi-triangular:
+#: half the products per sample, 1.7 against 2.7 us per sample at 100 loop states).  None: never by default.
+#: Q is orthogonal, so the norm-wise error is the same, but the coordinates mix states of very different scale
+#: (a delay line beside a law's fast states): on the two-input lateral case with the original law and a
+#: fractional input delay (17 loop states) u_a came out 2.8e-8 (relative) from the graph's own loop, 3e-14 in
+#: the original coordinates (hostile pass H3-1/H3-2).  Accuracy first: ``schur=True`` forces it.
+SCHUR_MIN: int | None = None
 
 
 def _schur(M, N, b, C):
@@ -238,8 +241,8 @@ class AffineRunner:
     n_row).  The coefficients -- one run's ``M, N, b, C, D, e``, shared by the batch, or stacked per run --
     are given at construction or by :meth:`load` (a sweep loads each batch's into the same runner).
 
-    A loop of more than :data:`SCHUR_MIN` states without a forcing input runs in real Schur coordinates
-    (``schur=None``; True or False to force it).
+    ``schur=True`` runs the loop in real Schur coordinates (fewer products, less componentwise accuracy: see
+    :data:`SCHUR_MIN`); by default it runs in the loop's own coordinates.
     """
 
     #: ``run(..., out=)`` writes a chunk's rows into the caller's buffer (:func:`l1sym.simulate.runner.run_chunks`)
@@ -250,7 +253,8 @@ class AffineRunner:
         self.form, self.chunk, self.batch = form, int(chunk), int(batch)
         self.n_row = form.n_row
         self.input_rows = [1, form.n_r] + ([form.n_f] if form.n_f else [])
-        self.schur = (form.n_z > SCHUR_MIN and form.n_f == 0) if schur is None else bool(schur)
+        self.schur = (SCHUR_MIN is not None and form.n_z > SCHUR_MIN and form.n_f == 0) if schur is None \
+            else bool(schur)
         nzp, ib, acc = padding(form.n_z)
         self._nzp, self._ib = nzp, ib
         self._Z = np.zeros((self.batch, self.chunk, nzp + form.n_r + 1))
