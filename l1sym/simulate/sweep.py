@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from ..config import Config
-from ..config.values import ConfigTypeError, check_choice, check_delay_line
+from ..config.values import ConfigTypeError, as_count, check_choice, check_delay_line
 from ..errors import ConfigError
 from ..plant.sampling import default_substeps, delayed_zoh, integrator_step, sample_count
 from .closed_loop import diverged_index
@@ -295,6 +295,8 @@ def run_sweep(config: Config, spec: SweepSpec, *, executor: str = "process", wor
         raise ConfigTypeError(f"run_sweep needs a SweepSpec (from load_sweep_spec or sweep_spec_from_dict); got "
                               f"{type(spec).__name__}")
     check_choice(executor, "--executor", EXECUTORS)
+    if workers is not None:
+        workers = as_count(workers, "workers", 1, 4096)
     client = _dask_client(scheduler, connect_timeout) if executor == "dask" else None  # before any work
     try:
         return _run(config, spec, executor, workers, client, jit, progress)
