@@ -474,6 +474,7 @@ def main(argv: list[str] | None = None) -> int:
     command = f"l1sym {args.command}"
     release()  # the start-up handlers off: from here an interrupt is the KeyboardInterrupt below
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
+    held = False
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"), single_blas():
             warnings.simplefilter("default")
@@ -482,6 +483,7 @@ def main(argv: list[str] | None = None) -> int:
                 out.protect(getattr(args, "config", None), "config file")
                 out.protect(getattr(args, "spec", None), "sweep spec")
                 status = args.func(args, out)
+                held = _hold_signals_to_exit()   # from the commit on, the files and the exit status agree
                 written = out.commit()
         for name in written:
             print(f"  wrote {name}")
@@ -508,8 +510,25 @@ def main(argv: list[str] | None = None) -> int:
               "traceback", file=sys.stderr)
         return EXIT_INTERNAL
     finally:
-        if previous is not None:
+        if previous is not None and not held:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _hold_signals_to_exit() -> bool:
+    """When the work is done and the outputs are about to be committed, a process that is only l1sym (the console
+    script, ``python -m l1sym``) ignores SIGINT and SIGTERM until it exits: an interrupt from then on would
+    report "nothing written", or kill the interpreter's shutdown with 130/143, over complete files (hostile
+    H3-3); the commit itself is renames.  True when it did."""
+    from ._startup import _console_script
+
+    main_module = sys.modules.get("__main__")
+    spec = getattr(main_module, "__spec__", None)
+    whole = _console_script() or (spec is not None and spec.name in ("l1sym.cli", "l1sym.__main__"))
+    if not (whole and _main_thread()):
+        return False
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    return True
 
 
 def _main_thread() -> bool:

@@ -2,6 +2,7 @@
 temporary, no orphan worker and no partial output (the hardening issue, "outputs are all or nothing")."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -114,3 +115,30 @@ def test_workers_die_with_a_killed_parent(tmp_path):
     proc.communicate(timeout=30)
     gone, alive = psutil.wait_procs(workers, timeout=10)
     assert not alive, f"orphan workers: {alive}"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_after_the_outputs_are_in_place_keeps_them_and_exits_0(tmp_path, sig):
+    """Hostile H3-3: an interrupt between the commit and the process's exit reported "nothing written" (or
+    killed the shutdown with 130/143) over complete files.  The console script's own text, with the commit
+    sending the signal to its own process the moment the files are in place (deterministic)."""
+    script = tmp_path / "l1sym"  # the name l1sym._startup recognises the console script by
+    script.write_text(
+        "import os, signal, sys\n"
+        "from l1sym.io import files\n"
+        "commit = files.Outputs.commit\n"
+        "def commit_then_signal(self):\n"
+        "    written = commit(self)\n"
+        f"    os.kill(os.getpid(), {int(sig)})\n"
+        "    return written\n"
+        "files.Outputs.commit = commit_then_signal\n"
+        "from l1sym.cli import main\n"
+        "sys.exit(main())\n")
+    root = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    run = subprocess.run([sys.executable, str(script), "simulate", "--json", "run.json"], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=120,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert run.returncode == 0, run.stderr
+    assert "wrote" in run.stdout and "nothing written" not in run.stderr
+    assert json.loads((tmp_path / "run.json").read_text())["t"]
