@@ -196,7 +196,8 @@ def _metrics(x: np.ndarray, u: np.ndarray, y: np.ndarray, r: np.ndarray, y_model
         out.append({
             "peak_deviation": float(np.max(np.abs(d))) if d.size else float("nan"),
             "iae_deviation": float(np.sum(np.abs(d)) * Ts),
-            "final_error": float(np.max(np.abs(e[-1]))) if e.shape[0] else float("nan"),
+            # a diverged run has no final error: its last sample before the bound is not where it settles
+            "final_error": float(np.max(np.abs(e[-1]))) if e.shape[0] and k_bad is None else None,
             "max_u_a": float(np.max(np.abs(ub))) if ub.size else float("nan"),
             "diverged": k_bad is not None,
             "diverged_at_s": k_bad * Ts if k_bad is not None else None,
