@@ -455,8 +455,11 @@ def report(seed: dict, size: dict, rk4: list, swp: dict, dec: list, mg: dict) ->
         "plants). Build: graph, affine form and the kernel; cold: with an empty compile cache.", "",
         markdown_table(["n", "loop states", "l1sym us / sample", "fair numpy us / sample", "ratio", "build s",
                         "cold build s", "jit (SX)", "fair vs l1sym"], size_rows),
-        "Per-sample cost grows like the dense product (loop states squared; above 16 states the kernel runs in "
-        "real Schur coordinates, about half the products). The kernel's library depends on the loop's shape only "
+        "Per-sample cost grows like the dense product (loop states squared). Above 100 loop states it is no "
+        "faster than numpy's own BLAS matrix-vector product: the kernel runs in the loop's own coordinates (real "
+        "Schur coordinates, half the products, were 1.7 against 2.7 us at 100 loop states, but mixed states of "
+        "very different scale and lost 2.8e-8 of accuracy on a delayed lateral loop: accuracy first, "
+        "`l1sym/simulate/affine.py: SCHUR_MIN`). The kernel's library depends on the loop's shape only "
         "(compiled once per shape: the cold column); the rest of the build is the graph and its affine form, "
         "symbolic Jacobians of the unrolled loop, which grow with the size: "
         f"{size['rows'][0]['build']:.3g} s at {size['rows'][0]['nz']} loop states, "
