@@ -292,6 +292,8 @@ for _what, _argv, _message, _setup in [
     ("--plot a directory", ["simulate", "--plot", "."], r"--plot '.' exists and is a directory", None),
     ("--json a FIFO", ["simulate", "--json", "pipe"], r"--json 'pipe' exists and is a FIFO", _fifo),
     ("--json in a missing folder", ["simulate", "--json", "nowhere/run.json"], r"its folder '.*nowhere' does not exist", None),
+    ("--json through a missing folder and .. (hostile H3-7)", ["check", "--json", "sub/../c.json"],
+     r"--json 'sub/../c.json': its folder 'sub/..' does not exist", None),
     ("--json and --plot the same file", ["simulate", "--json", "x", "--plot", "x"], r"--plot 'x' is also another output", None),
     ("--csv /dev/full", ["sweep", "--spec", "spec.toml", "--csv", "/dev/full"], r"--csv '/dev/full' exists and is a character device", None),
     ("--npz a directory", ["simulate", "--npz", "."], r"--npz '.' exists and is a directory", None),

@@ -63,6 +63,9 @@ def check_target(path: str | Path, what: str) -> Path:
     if not isinstance(path, (str, Path)) or not str(path) or "\0" in str(path):
         raise OutputError(f"{what} must be a file name; got {path!r}")
     p = Path(path)
+    given = os.path.dirname(str(path)) or "."
+    if not os.path.isdir(given):  # as the OS resolves it: 'sub/../x.json' needs 'sub' (realpath would not)
+        raise OutputError(f"{what} {str(path)!r}: its folder {given!r} does not exist")
     real = Path(os.path.realpath(p))
     try:
         st = os.stat(real)
