@@ -266,6 +266,10 @@ class Design:
         ctrl = dict(controller or {})
         args = dict(law=law, Ts=Ts, omega_matched=omega_matched, omega_unmatched=omega_unmatched, L_p=L_p,
                     filter_order=filter_order)
+        twice = [k for k, v in args.items() if v is not None and k in ctrl]
+        if twice:  # hostile H3-8: one silently won
+            raise ConfigError(f"controller key(s) {', '.join(twice)} given twice, as an argument and in controller=; "
+                              "give each once")
         ctrl.update({k: v for k, v in args.items() if v is not None})
         others = [f.name for f in dataclasses.fields(Config) if f.name not in ("name", "plant", "controller")]
         _unknown({k: v for k, v in tables.items() if k not in others},

@@ -701,6 +701,8 @@ def _api_cases():
          r"TransferFunction"),
         ("a discrete plant", statespace(ct.ss(A, B, C, 0, 0.1), **poles), r"must be continuous-time \(dt = 0\)"),
         ("a plant with feed-through", statespace(ct.ss(A, B, C, 1.0), **poles), r"the plant's D must be zero"),
+        ("Ts as an argument and in controller= (hostile H3-8)",
+         statespace(G, Ts=1e-3, controller={"Ts": 2e-3}, **poles), r"controller key\(s\) Ts given twice"),
         ("a plant tuple of two", statespace((A, B)), r"must be \(A, B, C\) or \(A, B, C, D\); got 2 entries"),
         ("a plant of text", statespace("G"), r"must be a control.StateSpace or an \(A, B, C\[, D\]\) tuple; got str"),
         ("a matrix of text", statespace(("A", B, C)), r"plant A must be a matrix of real numbers"),
