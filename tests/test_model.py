@@ -76,3 +76,24 @@ def test_basis_orthonormal_and_feedforward_inverse(dims):
     C = rng.normal(size=(m, n))
     model = design_model(A_m, B_1, C)
     np.testing.assert_allclose(model.K_r @ model.H1_dc, np.eye(m), atol=1e-8)
+
+
+def test_place_poles_stopping_early_is_one_warning_in_our_words():
+    """Hostile H3-6: scipy's place_poles stops its robustness iteration on this 9-state 2-input plant; the
+    warning is one line saying what it means (the poles themselves are placed: checked here by eigenvalues)."""
+    import warnings
+
+    from l1sym.design.model import baseline_gain
+
+    rng = np.random.default_rng(3)
+    A = np.round(rng.normal(0, 1, (9, 9)) * 0.6, 6)
+    B = np.round(rng.normal(0, 1, (9, 2)), 6)
+    poles = np.array([-1.0 - 0.5 * i for i in range(9)])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        k_x = baseline_gain(A, B, poles)
+    texts = [str(w.message) for w in caught]
+    assert len(texts) == 1 and "\n" not in texts[0], texts
+    assert texts[0].startswith("plant.baseline_poles: scipy's place_poles stopped its robustness iteration early")
+    placed = np.sort(np.linalg.eigvals(A - B @ k_x).real)
+    np.testing.assert_allclose(placed, np.sort(poles), rtol=1e-8)

@@ -54,13 +54,25 @@ def baseline_gain(A_p: np.ndarray, B_1: np.ndarray, poles: np.ndarray) -> np.nda
         raise DimensionError(f"plant.baseline_poles must list {n} poles to match A_p ({n}, {n}); got {poles.size}")
     if np.any(poles.real >= 0):
         raise StabilityError(f"plant.baseline_poles must all have negative real part; got {poles.tolist()}")
+    import warnings
+
     try:
         import scipy.signal  # here, not at import: it costs 0.65 s and the simulate path needs it only for A_p
 
-        result = scipy.signal.place_poles(A_p, B_1, poles)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = scipy.signal.place_poles(A_p, B_1, poles)
     except ValueError as exc:
         raise StabilityError(f"plant.baseline_poles cannot be placed with (A_p, B_1): {exc}") from None
-    return np.real_if_close(result.gain_matrix).real
+    k_x = np.real_if_close(result.gain_matrix).real
+    if caught:  # scipy's own two-line text says only that its robustness iteration stopped: say what it means
+        placed = np.linalg.eigvals(A_p - B_1 @ k_x)
+        off = max(float(np.min(np.abs(placed - p))) / max(abs(p), 1.0) for p in poles)
+        warnings.warn(f"plant.baseline_poles: scipy's place_poles stopped its robustness iteration early "
+                      f"({result.rtol:.3g} against its default tolerance 0.001; the iteration improves the "
+                      f"eigenvectors' conditioning, not the poles): the placed poles are within {off:.2g} (relative) of those asked for",
+                      UserWarning, stacklevel=2)
+    return k_x
 
 
 @dataclass(frozen=True)
