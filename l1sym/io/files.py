@@ -60,7 +60,7 @@ def check_target(path: str | Path, what: str) -> Path:
     OutputError
         The target exists and is not a regular file, or its folder does not exist or cannot be written.
     """
-    if not isinstance(path, (str, Path)) or not str(path) or "\0" in str(path):
+    if not _is_file_name(path):
         raise OutputError(f"{what} must be a file name; got {path!r}")
     p = Path(path)
     given = os.path.dirname(str(path)) or "."
@@ -88,6 +88,11 @@ def check_target(path: str | Path, what: str) -> Path:
     if st is not None and not os.access(real, os.W_OK):
         raise OutputError(f"{what} {str(path)!r} exists and is not writable")
     return real
+
+
+def _is_file_name(path: Any) -> bool:
+    """A non-empty str or Path without NUL: something the OS could name."""
+    return isinstance(path, (str, Path)) and bool(str(path)) and "\0" not in str(path)
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -147,7 +152,7 @@ class Outputs:
     def protect(self, path: str | Path | None, what: str) -> None:
         """Declare an input (None: none): no output of this command may be that file, however it is named
         (a relative path, a symlink, a hard link); checked for outputs added before and after."""
-        if path is None or not isinstance(path, (str, Path)) or not str(path) or "\0" in str(path):
+        if not _is_file_name(path):
             return
         source = Path(os.path.realpath(path))
         for key, real in self._targets.items():
