@@ -357,8 +357,11 @@ def size_section() -> dict:
             plant, ctrl = true_plant_from_config(cfg), controller_from_config(cfg)
             design_s = time.perf_counter() - start
             r = np.ones((k, plant.m))
-            # the loop graph, its affine form and the kernel (warm library), not the build cache
-            built = simulate_loop(ctrl, plant, r[:200]).info["build_s"]
+            # the loop graph, its affine form and the kernel, not the build cache; the library warm: the first
+            # call compiles the shape's kernel into the cache restored after the cold run (that compile is the
+            # cold column's), the build is the median of the three calls after it
+            simulate_loop(ctrl, plant, r[:200])
+            built = statistics.median(simulate_loop(ctrl, plant, r[:200]).info["build_s"] for _ in range(3))
             loop, _ = loop_function(ctrl, plant)
             form = affine_coefficients(loop)
             streamed = AffineRunner(form, form.evaluate(), 64).bytes_per_sample
@@ -947,7 +950,7 @@ def report(st, seed, size, rk4, modal, swp, par, dec, mg, chk, rep, load: tuple[
         "## 3. Plant size",
         "",
         f"Random stable n-state designs (1 input for n = 2, else 2), dcgain, {size['k']:.0e} samples. Build: the "
-        "loop graph, its affine form and the kernel (warm library); design: the design, controller and true plant "
+        "loop graph, its affine form and the kernel (warm library, median of 3); design: the design, controller and true plant "
         "before it; cold: a first `simulate_config` with empty caches (compiles the kernel's shape). `jit` is the "
         "loop as unrolled CasADi SX compiled by gcc (the path of integrated plants).",
         "",
