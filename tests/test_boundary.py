@@ -734,6 +734,100 @@ case(  # issue 26: the wing rock was "LTI"
     r"--at is for a scheduled config .*; 'wing-rock' has none \(a nonlinear plant, linearised at its trim\)",
     {"wr.toml": (Path(__file__).resolve().parents[1] / "analysis" / "cases" / "wing_rock.toml").read_text()},
 )
+_KINKED = """name = "kinked"
+[plant]
+states = ["phi", "p"]
+inputs = ["u"]
+outputs = ["phi"]
+dynamics = ["p", "-phi - p + TERM + u"]
+trim = {phi = 0.0, p = 0.0, u = "free"}
+baseline_poles = [-2.0, -3.0]
+[controller]
+law = "dcgain"
+Ts = 0.01
+omega_matched = 20.0
+omega_unmatched = 20.0
+[simulation]
+t_final = 0.5
+"""
+for _term, _cmd, _words in (  # issue 26: CasADi's simplification hid IEEE NaN (0*log(0) = NaN, 0/0 = NaN)
+    (
+        "0*log(phi)",
+        "simulate",
+        r"plant.dynamics\[1\] = '-phi - p \+ 0\*log\(phi\) \+ u' is not defined at the trim "
+        r"\(phi = 0, p = 0, u = 0\): as written it is nan there \(CasADi's graph simplifies it",
+    ),
+    ("phi/phi", "check", r"plant.dynamics\[1\] = '-phi - p \+ phi/phi \+ u' is not defined at the trim"),
+    # issue 26: "no equilibrium found ... residual = 0" for a trim that is one, with an infinite derivative
+    (
+        "sqrt(phi)",
+        "margins",
+        r"the Jacobian dF/dx of the plant is not finite at the trim \(entry \(2, 1\): "
+        r"d\(p'\)/d\(phi\) = inf \(plant.dynamics\[1\] = '-phi - p \+ sqrt\(phi\) \+ u'\)\): the expressions are not "
+        r"differentiable there",
+    ),
+    # issue 26: abs at its corner was linearised with slope 0 and no word
+    (
+        "abs(phi)",
+        "check",
+        r"the operating point is on a kink: abs\(x\[0\]\) is at its corner at x = \[0, 0\], t = 0 s, "
+        r"where d x'\[1\]/d x\[0\] is -7 on one side and -5 on the other; the loop is not differentiable there",
+    ),
+    ("max(phi, 0)", "margins", r"the operating point is on a kink: max\(x\[0\],0\) is at its corner"),
+):
+    case(f"nonlinear: {_term} at the trim", [_cmd, "k.toml"], _words, {"k.toml": _KINKED.replace("TERM", _term)})
+_SEED_TEXT = (Path(__file__).resolve().parents[1] / "l1sym" / "data" / "seed_siso.toml").read_text()
+for _old, _new, _words in (  # issue 26: accepted, CasADi having made 0*log(t) 0 and x/x 1
+    (
+        "f1 = 0.05",
+        'f1 = "0.05 + 0*log(t)"',
+        r"uncertainty.f1 = '0.05 \+ 0\*log\(t\)' is not defined at t = 0 s: as "
+        r"written it is nan there",
+    ),
+    (
+        "f2 = 0.001",
+        'f2 = "0.001*x[0]/x[0]"',
+        r"uncertainty.f2 = '0.001\*x\[0\]/x\[0\]' is not defined at t = 0 s "
+        r"\(at the initial state\)",
+    ),
+):
+    assert _old in _SEED_TEXT
+    case(
+        f"signals: {_new} not defined as written",
+        ["simulate", "s.toml"],
+        _words,
+        {"s.toml": _SEED_TEXT.replace(_old, _new)},
+    )
+case(  # issue 26: accepted (CasADi: 0*log(t) is 0)
+    "schedule: p + 0*log(t)",
+    ["simulate", "glider.toml"],
+    r"schedule.p = '8.0 - 0.1\*t \+ 0\*log\(t\)' is not defined at t = 0 s",
+    {"glider.toml": glider('p = "8.0 - 0.1*t"', 'p = "8.0 - 0.1*t + 0*log(t)"')},
+)
+_rng = np.random.default_rng(1)
+_A40 = _rng.normal(size=(40, 40)) / np.sqrt(40)
+_B40, _C40 = _rng.normal(size=(40, 1)), _rng.normal(size=(1, 40))
+case(  # issue 26: reported as "A_m must be Hurwitz"
+    "baseline: 40 poles placed with one input",
+    ["check", "p40.toml"],
+    r"plant.baseline_poles cannot be placed accurately with \(A_p, B_1\): scipy's place_poles returned a gain "
+    r"\(norm .*\) whose closed loop A_p - B_1 k_x has an eigenvalue at .* instead of the 40 asked for \(placing "
+    r"40 poles with 1 input\(s\) is ill-conditioned",
+    {
+        "p40.toml": to_toml(
+            {
+                "name": "p40",
+                "plant": {
+                    "A_p": _A40.tolist(),
+                    "B_1": _B40.tolist(),
+                    "C": _C40.tolist(),
+                    "baseline_poles": [-1.0 - 0.5 * i for i in range(40)],
+                },
+                "controller": {"law": "dcgain", "Ts": 0.001, "omega_matched": 30.0, "omega_unmatched": 30.0},
+            }
+        )
+    },
+)
 case(  # issue 26: simulate refused it, the sweep kept t = 0 alone of every run
     "sweep: --decimate 1e9",
     ["sweep", "--spec", "spec.toml", "--quiet", "--decimate", "1000000000"],
@@ -869,7 +963,8 @@ for _what, _plant, _message in [
     (
         "not differentiable at the trim",
         {"dynamics": ["q", "-a*sqrt(theta - 0.3) + b*u"]},
-        r"the Jacobian dF/dx of the plant is not finite at the trim \(entry \(2, 1\)\)",
+        r"the Jacobian dF/dx of the plant is not finite at the trim \(entry \(2, 1\): d\(q'\)/d\(theta\) = -inf "
+        r"\(plant.dynamics\[1\] = '-a\*sqrt\(theta - 0.3\) \+ b\*u'\)\)",
     ),
 ]:
     _p = {k: v for k, v in _plant.items() if v is not None}

@@ -34,7 +34,7 @@ import numpy as np
 from ..config import Config
 from ..config.values import RANGES, as_flag, as_number
 from ..design.build import design_from_config
-from ..design.expressions import jump_distance, jump_sites, piecewise_constant
+from ..design.expressions import jump_distance, jump_sites, kinks_at, piecewise_constant
 from ..design.graph import ScheduledDesign
 from ..errors import ConfigError, ConfigTypeError, DimensionError, RealisationError, UnstableRealisationWarning
 from ..plant.sampling import PlantMatrices, plant_matrices
@@ -452,7 +452,41 @@ def _shown(e) -> str:
     return re.sub(r"\b([xvrd])_(\d+)\b", r"\1[\2]", str(e))
 
 
-def loop_jumps(plant: TruePlant, point: OperatingPoint) -> list[dict[str, Any]]:
+def _loop_rows(plant: TruePlant, point: OperatingPoint):
+    """The expressions the linearised loop is taken of, ``[(label, column)]`` -- the plant's ``x'``, its output
+    ``y`` and the command ``u`` (into the actuator with ``[actuator]``), frozen at ``point.t`` -- and their
+    symbols ``(x, v, r, d)``."""
+    frozen = frozen_in_time(plant, point.t)
+    xs, vs = ca.SX.sym("x", plant.n_x), ca.SX.sym("v", plant.m)
+    rs, ds = ca.SX.sym("r", plant.m), ca.SX.sym("d", plant.n)
+    th = ca.DM(plant.theta0)
+    into = frozen.command if frozen.actuator_command is None else frozen.actuator_command
+    rows = [
+        ("x'", ca.SX(frozen.rhs(point.t, xs, vs, rs, ds, th))),
+        ("y", ca.SX(frozen.output(point.t, xs[: plant.n]))),
+        ("u", ca.SX(into(point.t, xs, vs, rs, th))),
+    ]
+    return rows, (xs, vs, rs, ds)
+
+
+def loop_kink(plant: TruePlant, point: OperatingPoint, rows=None) -> dict[str, Any] | None:
+    """Where the loop's expressions (those of :func:`loop_jumps`) are not differentiable at ``point``: a kink
+    (``abs``, ``min``, ``max``) at its corner that changes a slope (:func:`~l1sym.design.expressions.kinks_at`),
+    with the rows and variables named as in :func:`loop_jumps` (``x'[i]``, ``y[i]``, ``u[i]``; ``x[j]``,
+    ``v[j]``); None where they are differentiable there.  ``rows``: :func:`_loop_rows` of the point, when made."""
+    rows, syms = rows or _loop_rows(plant, point)
+    expr = ca.vertcat(*[e for _, e in rows])
+    labels = [f"{label}[{i}]" for label, e in rows for i in range(e.numel())]
+    w = ca.vertcat(*syms)
+    variables = [f"{n}[{j}]" for n, sym in zip("xvrd", syms) for j in range(sym.numel())]
+    w0 = np.concatenate([point.full_x, point.plant_input, np.zeros(plant.m), np.zeros(plant.n)])
+    kink = kinks_at(expr, w, w0, names=(labels, variables))
+    if kink is not None:
+        kink["kinks"] = [{**k, "expression": _shown(k["expression"])} for k in kink["kinks"]]
+    return kink
+
+
+def loop_jumps(plant: TruePlant, point: OperatingPoint, rows=None) -> list[dict[str, Any]]:
     """The jumps of the expressions the linearised loop is taken of, and how far ``point`` is from each.
 
     The expressions: the true plant's ``x' = F(t, x, v, r, d)`` (uncertainty, actuators and a nonlinear plant's ``F``
@@ -466,16 +500,7 @@ def loop_jumps(plant: TruePlant, point: OperatingPoint) -> list[dict[str, Any]]:
     ``u[i]``), ``distance``, ``scale`` (``max(1, |arguments|)``), ``at_threshold`` (``distance <= JUMP_RTOL *
     scale``); the nearest first.
     """
-    frozen = frozen_in_time(plant, point.t)
-    xs, vs = ca.SX.sym("x", plant.n_x), ca.SX.sym("v", plant.m)
-    rs, ds = ca.SX.sym("r", plant.m), ca.SX.sym("d", plant.n)
-    th = ca.DM(plant.theta0)
-    into = frozen.command if frozen.actuator_command is None else frozen.actuator_command
-    rows = [
-        ("x'", frozen.rhs(point.t, xs, vs, rs, ds, th)),
-        ("y", frozen.output(point.t, xs[: plant.n])),
-        ("u", into(point.t, xs, vs, rs, th)),
-    ]
+    rows, (xs, vs, rs, ds) = rows or _loop_rows(plant, point)
     w = ca.vertcat(xs, vs, rs, ds)
     found: dict[str, dict[str, Any]] = {}
     nodes: list[Any] = []
@@ -537,8 +562,26 @@ def _with_jumps(plant: TruePlant, point: OperatingPoint, *, allow: bool = False)
         The point on a jump (its argument within :data:`~l1sym.tolerances.JUMP_RTOL` of its threshold) and not
         ``allow``: the loop has no linearisation there, its Jacobian is one side's.
     """
-    sites = loop_jumps(plant, point)
-    if not sites:
+    rows = _loop_rows(plant, point)
+    sites, kink = loop_jumps(plant, point, rows), loop_kink(plant, point, rows)
+    if kink is not None:
+        lo, hi = kink["slopes"]
+        said = (
+            f"the operating point is on a kink: {', '.join(k['expression'] for k in kink['kinks'])} is at its corner "
+            f"at {_where(point)}, where d {kink['row']}/d {kink['variable']} is {lo:.6g} on one side and {hi:.6g} "
+            "on the other"
+        )
+        if not allow:
+            raise ConfigError(
+                f"{said}; the loop is not differentiable there (CasADi's derivative, {kink['casadi']:.6g}, is neither "
+                "side's), so its poles and margins mean nothing: give an operating state x off the kink, or "
+                "linearise anyway with allow_jump=True",
+                parameter="allow_jump",
+            )
+        warnings.warn(
+            f"{said}; linearised anyway, as allowed, with CasADi's {kink['casadi']:.6g}", UserWarning, stacklevel=3
+        )
+    if not sites and kink is None:
         return dataclasses.replace(point, jumps={})
     on = [s for s in sites if s["at_threshold"]]
     seen = [s for s in sites if s["distance"] is not None]
@@ -578,11 +621,19 @@ def _with_jumps(plant: TruePlant, point: OperatingPoint, *, allow: bool = False)
             + ": the linearised loop holds while none is crossed"
         )
         status = "inactive"
+    if kink is not None:  # allowed (refused above otherwise)
+        status = "at_threshold"
+        detail = (
+            f"the operating point is on a kink of the loop's expressions ({kink['kinks'][0]['expression']}), "
+            f"linearised anyway (allow_jump) with CasADi's derivative there, {kink['casadi']:.6g}, between the "
+            f"sides' {kink['slopes'][0]:.6g} and {kink['slopes'][1]:.6g}" + (f"; {detail}" if sites else "")
+        )
     note = {
         "status": status,
         "nearest_distance": seen[0]["distance"] if seen else None,
         "detail": detail,
         "sites": sites,
+        **({"kink": kink} if kink is not None else {}),
     }
     return dataclasses.replace(point, jumps=note)
 

@@ -30,7 +30,16 @@ def handle(args, out) -> int:
         )
     if args.channel is not None and not args.plot:
         raise ConfigError("--channel selects the channel --plot draws; give --plot FILE.png too")
-    report = margins_config(config, laws, verify=args.verify, loop_break=at, **point).to_dict()
+    # the warnings said after the document is made: a refusal (a point on a jump, a kink) is the one line, not
+    # the design's warning of the same kink before it
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        report = margins_config(config, laws, verify=args.verify, loop_break=at, **point).to_dict()
+    seen = set()
+    for w in caught:
+        if str(w.message) not in seen:
+            seen.add(str(w.message))
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     channels = _plot_channels(report, args.channel, at) if args.plot else None
     if args.plot:
         if "schedule" in report:

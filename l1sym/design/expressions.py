@@ -12,18 +12,24 @@ alone takes ``floor``, ``step()`` or a comparison of a state for linear (their d
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
 from ..config.expressions import Translator, parse_tree
 from ..errors import ExpressionError
+from ..tolerances import JUMP_RTOL
 
 __all__ = [
     "CASADI_FUNCTIONS",
     "JUMPS",
+    "KINKS",
+    "ieee_values",
     "is_affine",
+    "kinks_at",
     "jump_distance",
     "jump_sites",
     "jumps_in",
@@ -58,6 +64,72 @@ CASADI_FUNCTIONS: dict[str, Callable[..., Any]] = {
 
 def _call(fn: str, args: list[Any]) -> Any:
     return CASADI_FUNCTIONS[fn](*args)
+
+
+#: The expressions' functions on arrays, IEEE-754 throughout: NaN or inf where a value is not defined.
+IEEE_FUNCTIONS: dict[str, Callable[..., Any]] = {
+    "sin": np.sin,
+    "cos": np.cos,
+    "tan": np.tan,
+    "asin": np.arcsin,
+    "acos": np.arccos,
+    "atan": np.arctan,
+    "atan2": np.arctan2,
+    "sinh": np.sinh,
+    "cosh": np.cosh,
+    "tanh": np.tanh,
+    "exp": np.exp,
+    "log": np.log,
+    "sqrt": np.sqrt,
+    "abs": np.abs,
+    "sign": np.sign,
+    "floor": np.floor,
+    "ceil": np.ceil,
+    "min": np.minimum,
+    "max": np.maximum,
+    "step": lambda a: np.where(a >= 0, 1.0, 0.0),
+}
+
+
+def _ieee_number(fn: str, args: list[float]) -> float:
+    return float(IEEE_FUNCTIONS[fn](*(np.array([a]) for a in args))[0])
+
+
+def ieee_values(text: Any, name: str, symbols: dict[str, Any], x: np.ndarray | None = None) -> np.ndarray:
+    """``text`` evaluated as written, in IEEE-754 arithmetic, at ``k`` points: NaN or inf where it is not defined.
+
+    CasADi simplifies a graph while it builds it (``0*x`` is 0, ``x/x`` is 1, ``x - x`` is 0), so a translated
+    expression can be finite where the text is not: ``0*log(phi)`` at ``phi = 0`` is ``0 * -inf``, NaN, as written,
+    and CasADi's 0.  The walk is the config's (:class:`~l1sym.config.expressions.Translator`), on numpy arrays.
+
+    Parameters
+    ----------
+    text : str
+        An expression the config checked.
+    name : str
+        Field name used in error messages.
+    symbols : dict
+        Name -> its values at the points, ``(k,)`` (``t`` among them when the text uses it; a scalar is
+        broadcast).
+    x : (n, k) array, optional
+        The state at the points, for ``x[i]``.
+
+    Returns
+    -------
+    (k,) array
+    """
+    arrays = {key: np.atleast_1d(np.asarray(v, dtype=float)) for key, v in symbols.items()}
+    xs = None if x is None else np.atleast_2d(np.asarray(x, dtype=float))
+    k = max([a.size for a in arrays.values()] + ([xs.shape[1]] if xs is not None else []) + [1])
+    arrays = {key: np.broadcast_to(a, (k,)).copy() for key, a in arrays.items()}
+    state = None if xs is None else (xs.shape[0], lambda i: np.broadcast_to(xs[i], (k,)).copy())
+    tree, shown = parse_tree(text, name)
+    with np.errstate(all="ignore"):
+        walker = Translator(
+            name, shown, arrays, state, call=lambda fn, a: IEEE_FUNCTIONS[fn](*a), number_call=_ieee_number
+        )
+        value = walker.walk(tree)
+    return np.broadcast_to(np.asarray(value, dtype=float), (k,)).copy()
 
 
 def _number_call(fn: str, args: list[float]) -> float:
@@ -124,12 +196,21 @@ JUMPS = {
 }
 # Not listed: the kinks ``fabs``, ``fmin``, ``fmax`` (abs, min, max) are continuous and piecewise linear; their
 # derivatives hold a sign or a comparison of their argument, so ``is_linear`` rejects them wherever the argument
-# depends on the variables (tested).
+# depends on the variables (tested).  Where a linearisation is taken on one, :func:`kinks_at` says so.
 #: The arguments that matter of an operation in :data:`JUMPS` (positions in its inputs; default all).
 _WHICH = {ca.OP_IF_ELSE_ZERO: (0,)}
 
+#: CasADi operations that are continuous with a derivative that jumps where an argument crosses a point (the
+#: config's name): ``abs(a)`` at ``a = 0``, ``min(a, b)`` and ``max(a, b)`` at ``a = b``.  CasADi differentiates
+#: them to one value there (``sign(0) = 0`` for ``abs``: the mean of the two sides).
+KINKS = {ca.OP_FABS: "abs", ca.OP_FMIN: "min", ca.OP_FMAX: "max"}
 
-def jump_sites(expr, variables) -> list[tuple[int, Any, list[Any]]]:
+#: How much the Jacobian on the two sides of a kink must differ, relative to ``max(1, |entry|)``, for the
+#: expression to count as not differentiable at a point (a kink that changes no slope by more is immaterial).
+KINK_RTOL = 1e-3
+
+
+def jump_sites(expr, variables, ops=None) -> list[tuple[int, Any, list[Any]]]:
     """Each operation of :data:`JUMPS` in ``expr`` acting on an argument depending on ``variables``, in the order of
     evaluation: ``(op, node, arguments)``, ``node`` its result and ``arguments`` the ones that matter
     (:data:`JUMPS`; a call's own result), as SX expressions of ``expr``'s symbols; empty when there is none.
@@ -145,12 +226,16 @@ def jump_sites(expr, variables) -> list[tuple[int, Any, list[Any]]]:
     expr : casadi.SX
     variables : casadi.SX
         Symbols only (a vector of them, or a ``vertcat`` of such vectors).
+    ops : dict, optional
+        The operations looked for (default :data:`JUMPS`; :data:`KINKS` for the kinks).
     """
     expr, variables = ca.SX(expr), ca.SX(variables)
+    ops = JUMPS if ops is None else ops
     f = ca.Function("jumps_in", [variables], [expr], {"allow_free": True})
-    if expr.is_smooth() and not f.find_functions():  # is_smooth counts every operation of JUMPS but a call
+    # is_smooth counts every operation of JUMPS but a call (and none of KINKS: fabs, fmin, fmax are "smooth")
+    if ops is JUMPS and expr.is_smooth() and not f.find_functions():
         return []
-    found = [k for k in range(f.n_instructions()) if f.instruction_id(k) in JUMPS]
+    found = [k for k in range(f.n_instructions()) if f.instruction_id(k) in ops]
     nodes = f.instructions_sx()
     sites, args, owner = [], [], []
     for k in found:
@@ -257,3 +342,73 @@ def is_affine(expr, variables, constant_in=None) -> bool:
         return not ca.depends_on(ca.jacobian(ca.vec(expr), constant_in), variables)
     s = ca.SX.sym("s", variables.numel())  # a step in constant_in has derivative zero: look at A s itself
     return not ca.depends_on(ca.jtimes(ca.vec(expr), ca.vec(variables), s), constant_in)
+
+
+def kinks_at(expr, variables, point, names=None) -> dict[str, Any] | None:
+    """The kinks (:data:`KINKS`) of ``expr`` that ``point`` is on and that make ``expr`` not differentiable there.
+
+    A kink counts where its arguments are at its corner (``|a|`` or ``|a - b|`` within
+    :data:`~l1sym.tolerances.JUMP_RTOL` of ``max(1, |arguments|)``) and the Jacobian of ``expr`` just off the
+    point on either side differs: for each variable ``w_j`` the Jacobians at ``point +- h e_j`` (``h = 1e-6 max(1,
+    |w_j|)``) compared entry by entry, a difference beyond :data:`KINK_RTOL` of ``max(1, |entry|)``.  So
+    ``abs(phi)`` at ``phi = 0`` counts (slopes -1 and 1), ``abs(phi) * p`` at ``phi = p = 0`` does not (its
+    derivative is 0 on both sides: it is differentiable there).
+
+    Parameters
+    ----------
+    expr : casadi.SX
+        A column of expressions.
+    variables : casadi.SX
+        Symbols only.
+    point : array
+        Their values.
+    names : (rows, columns), optional
+        Names of ``expr``'s rows and of the variables, for ``row`` and ``variable`` (default ``[i]``).
+
+    Returns
+    -------
+    dict or None
+        None where ``expr`` is differentiable at ``point`` (no kink there, or none that changes a slope); else
+        ``kinks`` (each kink at its corner: ``op`` -- ``abs``, ``min``, ``max`` -- and ``expression``, the
+        operation as CasADi prints it), ``row`` and ``variable`` (the derivative whose two sides differ most),
+        ``slopes`` (that derivative just below and just above the point) and ``casadi`` (the one CasADi takes).
+    """
+    expr, variables = ca.vec(ca.SX(expr)), ca.SX(variables)
+    w0 = np.asarray(point, dtype=float).reshape(-1)
+    sites = jump_sites(expr, variables, KINKS)
+    if not sites:
+        return None
+    args = ca.Function("kink_arguments", [variables], [ca.vertcat(*[a for _, _, picked in sites for a in picked])])
+    vals = np.asarray(args(w0), dtype=float).reshape(-1)
+    on, k = [], 0
+    for op, node, picked in sites:
+        a = vals[k : k + len(picked)]
+        k += len(picked)
+        distance = abs(a[0]) if op == ca.OP_FABS else abs(a[0] - a[1])
+        if distance <= JUMP_RTOL * max([1.0] + [abs(v) for v in a]):
+            on.append((op, node, picked))
+    if not on:
+        return None
+    J = ca.Function("kink_jacobian", [variables], [ca.densify(ca.jacobian(expr, variables))])
+    at = np.asarray(J(w0), dtype=float)
+    rows, cols = names if names is not None else ([f"[{i}]" for i in range(at.shape[0])], None)
+    cols = cols if cols is not None else [f"[{j}]" for j in range(at.shape[1])]
+    worst = None
+    for j in range(w0.size):
+        h = 1e-6 * max(1.0, abs(w0[j]))
+        below, above = (np.asarray(J(w0 + s * h * np.eye(w0.size)[j]), dtype=float) for s in (-1.0, 1.0))
+        gap = np.abs(above - below) / np.maximum(1.0, np.maximum(np.abs(above), np.abs(below)))
+        i = int(np.argmax(gap))
+        r, c = np.unravel_index(i, gap.shape)
+        if gap.flat[i] > KINK_RTOL and (worst is None or gap.flat[i] > worst[0]):
+            worst = (gap.flat[i], r, c, below[r, c], above[r, c], at[r, c])
+    if worst is None:
+        return None
+    _, r, c, lo, hi, mid = worst
+    kinks: list[dict[str, str]] = []
+    for op, node, _ in on:
+        shown = re.sub(r"\bf(abs|min|max)\(", r"\1(", str(node))  # as the config writes them
+        entry = {"op": KINKS[op], "expression": shown if len(shown) <= 80 else shown[:70] + "..."}
+        if entry not in kinks:
+            kinks.append(entry)
+    return {"kinks": kinks, "row": rows[r], "variable": cols[c], "slopes": [float(lo), float(hi)], "casadi": float(mid)}

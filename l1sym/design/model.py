@@ -117,8 +117,19 @@ def _place(A_p: np.ndarray, B_1: np.ndarray, poles: np.ndarray) -> np.ndarray:
     except ValueError as exc:
         raise StabilityError(f"plant.baseline_poles cannot be placed with (A_p, B_1): {exc}") from None
     k_x = np.real_if_close(result.gain_matrix).real
+    with np.errstate(all="ignore"):
+        placed = np.linalg.eigvals(A_p - B_1 @ k_x) if np.all(np.isfinite(k_x)) else np.full(len(poles), np.nan)
+    worst = placed[np.argmax(np.where(np.isfinite(placed), placed.real, np.inf))]
+    if not (np.all(np.isfinite(placed)) and np.all(placed.real < 0)):
+        # the gain is computed, but rounding in it moves the poles: the loop l1sym would build is not the one asked
+        raise StabilityError(
+            f"plant.baseline_poles cannot be placed accurately with (A_p, B_1): scipy's place_poles returned a "
+            f"gain (norm {np.linalg.norm(k_x):.3g}) whose closed loop A_p - B_1 k_x has an eigenvalue at "
+            f"{worst.real:.6g}{f'{worst.imag:+.3g}j' if worst.imag else ''} instead of the {len(poles)} asked for (placing {len(poles)} poles with "
+            f"{B_1.shape[1]} input(s) is ill-conditioned: the gain's rounding moves them); use "
+            "plant.baseline_lqr, give plant.k_x, or poles nearer the plant's own"
+        )
     if caught:  # scipy's own two-line text says only that its robustness iteration stopped: say what it means
-        placed = np.linalg.eigvals(A_p - B_1 @ k_x)
         off = max(float(np.min(np.abs(placed - p))) / max(abs(p), 1.0) for p in poles)
         warnings.warn(
             f"plant.baseline_poles: scipy's place_poles stopped its robustness iteration early "

@@ -19,6 +19,7 @@ below :data:`l1sym.tolerances.TRIM_TOL` of the size of its terms.  More free val
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,8 +29,8 @@ import numpy as np
 from ..config.nonlinear import NonlinearPlantConfig
 from ..config.values import as_matrix
 from ..errors import ConfigError
-from ..tolerances import DIVERGED, TRIM_TOL
-from .expressions import is_affine, parse_expression
+from ..tolerances import DIVERGED, JUMP_RTOL, TRIM_TOL
+from .expressions import ieee_values, is_affine, jump_distance, jump_sites, kinks_at, parse_expression
 from .model import DesignModel, baseline_model
 
 __all__ = [
@@ -101,8 +102,10 @@ def trim_residuals(F: ca.Function, x, u, p, t: float = 0.0) -> tuple[np.ndarray,
     G = ca.Function("trim_scale", [ts, xs, us, ps], [f, ca.densify(ca.jacobian(f, w))])
     g, J = (np.asarray(v, dtype=float) for v in G(t, x, u, p))
     w0 = np.concatenate([np.asarray(x, dtype=float).reshape(-1), np.asarray(u, dtype=float).reshape(-1)])
-    with np.errstate(invalid="ignore", over="ignore"):  # a non-finite Jacobian: the residual is refused anyway
-        scale = np.maximum(1.0, np.abs(J) @ np.abs(w0))
+    # a derivative that is not finite (sqrt at 0) does not count in the size: the residual is judged on the rest,
+    # and the design's Jacobian refused with the reason (design_matrices)
+    with np.errstate(invalid="ignore", over="ignore"):
+        scale = np.maximum(1.0, np.where(np.isfinite(J), np.abs(J), 0.0) @ np.abs(w0))
     return g.reshape(-1), scale
 
 
@@ -256,8 +259,12 @@ def _polish(z: ca.SX, g: ca.SX, z0: np.ndarray) -> np.ndarray:
     return best
 
 
-def design_matrices(F: ca.Function, h: ca.Function, x, u, p, *, t: float = 0.0) -> dict[str, np.ndarray]:
+def design_matrices(
+    F: ca.Function, h: ca.Function, x, u, p, *, t: float = 0.0, config: NonlinearPlantConfig | None = None
+) -> dict[str, np.ndarray]:
     """``A_p = dF/dx``, ``B_1 = dF/du``, ``C = dh/dx`` at ``(t, x, u; p)`` (CasADi's exact derivatives), and ``F``.
+
+    ``config`` (the plant's text) names the derivative and the expression in the message.
 
     Raises
     ------
@@ -276,11 +283,70 @@ def design_matrices(F: ca.Function, h: ca.Function, x, u, p, *, t: float = 0.0) 
         bad = np.argwhere(~np.isfinite(out[key]))
         if bad.size:
             i, j = bad[0]
+            named = ""
+            if config is not None:
+                rows, field = (config.states, "dynamics") if key != "C" else (config.outputs, "outputs")
+                cols = config.inputs if key == "B_1" else config.states
+                row = f"{rows[i]}'" if key != "C" else f"y[{i}]"
+                text = (config.dynamics if key != "C" else config.outputs)[i]
+                named = f": d({row})/d({cols[j]}) = {out[key][i, j]:g} (plant.{field}[{i}] = {text!r})"
             raise ConfigError(
-                f"the Jacobian {what} of the plant is not finite at the trim (entry ({i + 1}, {j + 1})): "
+                f"the Jacobian {what} of the plant is not finite at the trim (entry ({i + 1}, {j + 1}){named}): "
                 "the expressions are not differentiable there; choose another trim"
             )
     return out
+
+
+def _check_at_trim(nl: NonlinearPlantConfig, F: ca.Function, h: ca.Function, trim: Trim, p0: np.ndarray) -> None:
+    """Refuse an expression that is not defined at the trim as written (CasADi's simplification can make its
+    graph finite there: ``0*log(phi)``, ``phi/phi`` at ``phi = 0``), and warn of one that is not differentiable
+    there (a kink: :func:`~l1sym.design.expressions.kinks_at`), whose design model is CasADi's one-sided choice."""
+    values = {
+        "t": 0.0,
+        **dict(zip(nl.states, trim.x)),
+        **dict(zip(nl.inputs, trim.u)),
+        **dict(zip(nl.parameters, p0)),
+    }
+    at = ", ".join(f"{k} = {v:.6g}" for k, v in zip(list(nl.states) + list(nl.inputs), [*trim.x, *trim.u]))
+    for field, texts in (("dynamics", nl.dynamics), ("outputs", nl.outputs)):
+        for i, text in enumerate(texts):
+            v = ieee_values(text, f"plant.{field}[{i}]", values)[0]
+            if not np.isfinite(v):
+                raise ConfigError(
+                    f"plant.{field}[{i}] = {text!r} is not defined at the trim ({at}): as written it is {v:g} "
+                    "there (CasADi's graph simplifies it to a number, which the plant does not have); rewrite the "
+                    "expression, or choose another trim"
+                )
+    # named symbols, so the expressions print as the config writes them
+    xs = ca.vertcat(*[ca.SX.sym(k) for k in nl.states])
+    us = ca.vertcat(*[ca.SX.sym(k) for k in nl.inputs])
+    rows = [f"{k}'" for k in nl.states] + [f"y[{i}]" for i in range(len(nl.outputs))]
+    expr, w = ca.vertcat(F(0.0, xs, us, p0), h(0.0, xs, p0)), ca.vertcat(xs, us)
+    w0 = np.concatenate([trim.x, trim.u])
+    for op, node, args in jump_sites(expr, w):
+        a = ca.Function("jump_arguments", [w], [ca.vertcat(*args)])
+        judged = jump_distance(op, np.asarray(a(w0), dtype=float).reshape(-1).tolist())
+        if judged is not None and judged[0] <= JUMP_RTOL * judged[1]:
+            warnings.warn(
+                f"the plant's expressions jump at its trim ({at}): {node} is at its threshold there; the design model "
+                "takes the derivative of the side CasADi evaluates (the baseline, the predictor and the laws are "
+                "designed on it): choose a trim off the jump for a design model the plant has",
+                UserWarning,
+                stacklevel=3,
+            )
+            break
+    kink = kinks_at(expr, w, w0, names=(rows, list(nl.states) + list(nl.inputs)))
+    if kink is not None:
+        which = ", ".join(k["expression"] for k in kink["kinks"])
+        lo, hi = kink["slopes"]
+        warnings.warn(
+            f"the plant is not differentiable at its trim ({at}): {which} is at its corner there, and "
+            f"d({kink['row']})/d({kink['variable']}) is {lo:.6g} on one side and {hi:.6g} on the other; the design "
+            f"model takes CasADi's {kink['casadi']:.6g} (the baseline, the predictor and the laws are designed on "
+            "it): choose a trim off the corner for a design model the plant has",
+            UserWarning,
+            stacklevel=3,
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -370,7 +436,8 @@ def build_model(plant, Ts: float | None = None) -> NonlinearModel:
     F, h = model_functions(nl.states, nl.inputs, nl.parameters, nl.dynamics, nl.outputs)
     p0 = np.array(list(nl.parameters.values()), dtype=float)
     trim = solve_trim(F, nl.states, nl.inputs, nl.trim, p0)
-    J = design_matrices(F, h, trim.x, trim.u, p0)
+    J = design_matrices(F, h, trim.x, trim.u, p0, config=nl)
+    _check_at_trim(nl, F, h, trim, p0)
     for key in ("A_p", "B_1", "C"):
         as_matrix(J[key], f"the Jacobian {key} at the trim", limit="plant")
     for j, name in enumerate(nl.inputs):

@@ -13,8 +13,9 @@ import casadi as ca
 import numpy as np
 
 from ..config import ReferenceConfig, UncertaintyConfig
+from ..config.expressions import check_expression
 from ..config.values import RANGES
-from ..design.expressions import parse_expression
+from ..design.expressions import ieee_values, parse_expression
 from ..design.model import DesignModel
 from ..design.schedule import schedule_signal
 from ..errors import ConfigError, DimensionError
@@ -294,6 +295,7 @@ def check_signals(config, plant, samples: int, Ts: float) -> None:
         f = ca.Function("g", [ts, tx], [ca.vec(g(ts))])
         key = name if name in RANGES else None  # schedule.p: its design's range, below
         _refuse(name, _first_bad(f, samples, Ts, x0, RANGES[key].hi if key else np.inf), key)
+    check_texts(config, samples, Ts, x0)
     if plant.scheduled:
         lo, hi = plant.design.p_range
         for s, tt in _blocks(samples, Ts):  # noqa: B007
@@ -305,6 +307,50 @@ def check_signals(config, plant, samples: int, Ts: float) -> None:
                 raise ConfigError(
                     f"schedule.p = {pk[i]:.6g} at t = {tt[i]:g} s is outside {where} [{lo:g}, {hi:g}]; "
                     "extend schedule.nodes, or set schedule.extrapolate = true with a schedule.range"
+                )
+
+
+def _texts(config) -> list[tuple[str, str]]:
+    """``(field, text)`` of every expression string among the run's signals (reference, uncertainty, schedule)."""
+    out = []
+    if config.reference.signal not in ("step", "ramp"):
+        out.append(("reference.signal", config.reference.signal))
+    unc = config.uncertainty
+    for key in ("f1", "f2", "input_gain", "actuator_gain"):
+        v = getattr(unc, key)
+        if isinstance(v, str):
+            out.append((f"uncertainty.{key}", v))
+        elif isinstance(v, tuple):
+            out += [(f"uncertainty.{key}[{i}]", item) for i, item in enumerate(v) if isinstance(item, str)]
+    schedule = getattr(config, "schedule", None)
+    if schedule is not None and isinstance(schedule.p, str):
+        out.append(("schedule.p", schedule.p))
+    return out
+
+
+def check_texts(config, samples: int, Ts: float, x0: np.ndarray) -> None:
+    """Refuse a signal's expression that is not defined, as written, at a sample time (at ``x0``), though its
+    CasADi graph is finite there: CasADi simplifies while it builds (``0*log(t)`` is 0, ``t/t`` is 1), IEEE-754
+    arithmetic on the text does not (:func:`~l1sym.design.expressions.ieee_values`).
+
+    Raises
+    ------
+    ConfigError
+        Naming the field, the first time and the value as written.
+    """
+    x0 = np.asarray(x0, dtype=float).reshape(-1, 1)
+    for name, text in _texts(config):
+        uses = check_expression(text, name, n_x=x0.shape[0])
+        for _, tt in _blocks(samples if "t" in uses else 1, Ts):
+            v = ieee_values(text, name, {"t": tt}, x=x0)
+            bad = ~np.isfinite(v)
+            if bad.any():
+                i = int(np.argmax(bad))
+                where = " (at the initial state)" if "x" in uses else ""
+                raise ConfigError(
+                    f"{name} = {text!r} is not defined at t = {tt[i]:g} s{where}: as written it is {v[i]:g} there "
+                    "(CasADi's graph simplifies it to a number, which the expression does not have); give an "
+                    "expression defined at every sample"
                 )
 
 
