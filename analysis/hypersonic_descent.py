@@ -172,7 +172,7 @@ def frozen_analysis(base, progress):
         cfg = frozen_config(base, float(M)).replace(uncertainty={"input_gain": 1.0})
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            chk = check_config(cfg.replace(check={"laws": ("matched", "dcgain", "original")}), l1_norms=True)
+            chk = check_config(cfg.replace(check={"laws": ("matched", "dcgain", "original")}), l1_norms=True).to_dict()
             mar = margins_config(cfg, ("matched", "dcgain", "original")).to_dict()["laws"]
         d = derivatives(float(M))
         nmp = [z[0] for z in chk["nmp_zeros"]]

@@ -190,7 +190,7 @@ def structure(cfg) -> dict:
     """``l1sym check`` of the case (both laws), its warnings kept."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        rep = check_config(cfg)
+        rep = check_config(cfg).to_dict()
     rep["caught"] = sorted({str(w.message) for w in caught})
     return rep
 

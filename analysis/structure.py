@@ -174,7 +174,7 @@ def _s(pairs, Ts, digits=4) -> str:
 def _check(cfg):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return check_config(cfg, l1_norms=True)  # the report tabulates the norms and K_max
+        return check_config(cfg, l1_norms=True).to_dict()  # the report tabulates the norms and K_max
 
 
 def _assumption_rows(rep):

@@ -278,7 +278,7 @@ def linear(cfg) -> dict:
     laws = ("matched", "dcgain", "original")
     at_trim = _quiet(margins_config, cfg, laws).to_dict()
     at_bank = _quiet(margins_config, cfg, laws, x=[0.6, 0.0]).to_dict()
-    chk = _quiet(check_config, cfg)
+    chk = _quiet(check_config, cfg).to_dict()
     phis = np.round(np.arange(0.0, 1.0001, 0.05), 10)
     growth = []
     for phi in phis:

@@ -71,7 +71,6 @@ _EXPORTS = {
     "run_metrics": "l1sym.simulate.metrics",
     "step_metrics": "l1sym.simulate.metrics",
     "SimulationRun": "l1sym.results",
-    "Report": "l1sym.results",
     "CheckReport": "l1sym.results",
     "MarginsReport": "l1sym.results",
     "transmission_zeros": "l1sym.zeros",

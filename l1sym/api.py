@@ -154,7 +154,7 @@ class Design:
     method                  command                     returns
     ======================  ==========================  ===============================================
     :meth:`simulate`        ``l1sym simulate --json``   :class:`~l1sym.results.SimulationRun`
-    :meth:`check`           ``l1sym check --json``      :class:`~l1sym.results.CheckReport` (a dict)
+    :meth:`check`           ``l1sym check --json``      :class:`~l1sym.results.CheckReport` (attributes)
     :meth:`margins`         ``l1sym margins --json``    :class:`~l1sym.results.MarginsReport` (attributes)
     :meth:`loops`           (behind ``margins``)        :class:`~l1sym.analysis.linearize.LinearLoops`
     :meth:`loop`            (behind ``margins``)        ``control.StateSpace``, the loop at ``u_a``
@@ -511,10 +511,21 @@ class Design:
         Returns
         -------
         CheckReport
-            The JSON document (a dict; docs/json.rst, ``check``).
+            The document as attributes (``.laws["dcgain"].internally_stable``, ``.nmp_zeros``, ...; ``inf``
+            unbounded, ``None`` not computed, prose in ``notes``); ``.to_dict()`` is the JSON (docs/json.rst,
+            ``check``), ``report["laws"]`` its entry.
+
+        Examples
+        --------
+        >>> import l1sym
+        >>> report = l1sym.Design.from_config(l1sym.default_config()).check(["dcgain"])
+        >>> report
+        CheckReport('seed-siso', laws=[dcgain])
+        >>> report.laws["dcgain"].internally_stable, report.nmp_zeros.size
+        (True, 0)
         """
         config = self.config if laws is None else self.config.replace(check={"laws": as_laws(laws)})
-        return CheckReport(check_config(config, at=at, nominal=nominal, t=t, x=x, allow_jump=allow_jump))
+        return CheckReport.of(check_config(config, at=at, nominal=nominal, t=t, x=x, allow_jump=allow_jump))
 
     def margins(
         self,

@@ -1,8 +1,8 @@
 """What the methods of :class:`l1sym.Design` return: the commands' JSON documents as Python objects.
 
-:class:`CheckReport` *is* the dict behind ``l1sym check --json`` and :class:`MarginsReport` holds the
-document of ``l1sym margins --json`` as attributes (``.to_dict()`` is the JSON; docs/json.rst), each with the
-command's printed summary and an atomic JSON writer attached.  :class:`SimulationRun` holds a :class:`~l1sym.simulate.closed_loop.SimulationResult`
+:class:`CheckReport` and :class:`MarginsReport` hold the documents of ``l1sym check --json`` and ``l1sym
+margins --json`` as attributes (``.to_dict()`` is the JSON; docs/json.rst), each with the command's printed
+summary and an atomic JSON writer attached.  :class:`SimulationRun` holds a :class:`~l1sym.simulate.closed_loop.SimulationResult`
 and the rest of ``l1sym simulate --json`` (``name``, ``law``, ``Ts``, ``names``, ``units``, ``metrics``,
 ``info``); ``run["y"]`` and ``run.y`` are the same rows.  Every formatter and writer is the command's own
 (:mod:`l1sym.io.text`, :mod:`l1sym.io.files`, :mod:`l1sym.io.plots`).
@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from .analysis.check_results import ConfigCheck
 from .analysis.margins import ConfigMargins
 from .errors import ConfigTypeError
 from .io.files import Outputs, write_json_atomic, write_run_json
@@ -24,7 +25,7 @@ from .io.plots import plot_runs, runs_png
 from .io.text import format_check, format_margins, format_simulation
 from .simulate.closed_loop import RESULT_ROWS, SimulationResult
 
-__all__ = ["Report", "CheckReport", "MarginsReport", "SimulationRun"]
+__all__ = ["CheckReport", "MarginsReport", "SimulationRun"]
 
 
 def _target(path: Any, what: str) -> Path:
@@ -33,43 +34,42 @@ def _target(path: Any, what: str) -> Path:
     return Path(path)
 
 
-class Report(dict):
-    """A command's JSON document: a ``dict`` with the command's keys, plus :meth:`summary` and :meth:`to_json`."""
+@dataclass(frozen=True, eq=False, kw_only=True)
+class CheckReport(ConfigCheck):
+    """The document of ``l1sym check --json`` as attributes (:class:`~l1sym.analysis.check_results.ConfigCheck`:
+    ``assumptions``, ``nmp_zeros``, ``K_r``, ``H1_dc``, ``B_2``, ``zeros``, ``sampling``, ``laws[law]``
+    (``.internally_stable``, ``.spectral_radius``, ``.poles``, ...), ``bounds``, ``names``, ``units``), with the
+    command's printed summary and an atomic JSON writer; ``.to_dict()`` is the JSON and ``report["laws"]`` its
+    entry."""
 
-    #: The command whose ``--json`` this is.
-    command = ""
+    command = "check"
+
+    @classmethod
+    def of(cls, check: ConfigCheck) -> CheckReport:
+        """The report of a :func:`~l1sym.check_config` result."""
+        return cls(**{f.name: getattr(check, f.name) for f in fields(ConfigCheck)})
 
     def summary(self) -> str:
-        """The text the command prints on stdout for this document."""
-        raise NotImplementedError
+        """The text ``l1sym check`` prints for this document."""
+        return format_check(self.to_dict())
 
     def __repr__(self) -> str:
-        laws = ", ".join(self.get("laws", {}))
-        return f"{type(self).__name__}({self.get('name')!r}, laws=[{laws}])"
+        laws = self.laws if self.schedule is None else (self.schedule.points[0].laws if self.schedule.points else {})
+        return f"{type(self).__name__}({self.name!r}, laws=[{', '.join(laws or {})}])"
 
     def _repr_html_(self) -> str:
-        """In a notebook: the text ``l1sym <command>`` prints (:meth:`summary`), its table aligned."""
-        return report_html(f"l1sym {self.command}: {self.get('name')}", self.summary())
+        """In a notebook: the text ``l1sym check`` prints (:meth:`summary`), its table aligned."""
+        return report_html(f"l1sym {self.command}: {self.name}", self.summary())
 
     def to_json(self, path: str | os.PathLike) -> Path:
-        """Write the document as the command's ``--json`` does (all or nothing, non-finite numbers ``null``).
+        """Write the document as ``l1sym check --json`` does (all or nothing, non-finite numbers ``null``).
 
         Raises
         ------
         OutputError
             The target cannot be written (a directory, a missing folder, ...).
         """
-        return write_json_atomic(_target(path, "path"), dict(self))
-
-
-class CheckReport(Report):
-    """The document of ``l1sym check --json``: ``assumptions``, ``nmp_zeros``, ``K_r``, ``H1_dc``, ``B_2``,
-    ``laws`` (per law ``internally_stable``, ``spectral_radius``, ``poles``, ...), ``names``, ``units``."""
-
-    command = "check"
-
-    def summary(self) -> str:
-        return format_check(self)
+        return write_json_atomic(_target(path, "path"), self.to_dict())
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -170,13 +170,14 @@ def test_check_and_margins_are_the_commands_json(tmp_path, monkeypatch, capsys):
         report = d.check()
         margins = d.margins(break_="output")
     capsys.readouterr()
-    assert isinstance(report, CheckReport) and isinstance(report, dict)
+    assert isinstance(report, CheckReport) and not isinstance(report, dict)
     assert isinstance(margins, MarginsReport) and margins.loop_break == "output"
     from l1sym.io.files import jsonable
 
-    assert jsonable(dict(report)) == json.loads((tmp_path / "check.json").read_text())
+    assert jsonable(report.to_dict()) == json.loads((tmp_path / "check.json").read_text())
+    assert dict(report) == report.to_dict()  # read by key, it is the JSON document
     assert jsonable(margins.to_dict()) == json.loads((tmp_path / "margins.json").read_text())
-    assert report.summary() == format_check(report) and margins.summary() == format_margins(margins.to_dict())
+    assert report.summary() == format_check(report.to_dict()) and margins.summary() == format_margins(margins.to_dict())
     margins.to_json(tmp_path / "m2.json")
     assert json.loads((tmp_path / "m2.json").read_text()) == json.loads((tmp_path / "margins.json").read_text())
 

@@ -1398,6 +1398,11 @@ def _api_cases():
     def seed():
         return Design.from_config(default_config())
 
+    def _bare_check():  # a document with nothing to compute: a schedule of no node
+        from l1sym.analysis.check_results import CheckSchedule
+
+        return CheckReport(name="bare", Ts=1e-3, schedule=CheckSchedule(variable="p", range=(0.0, 1.0), points=()))
+
     def statespace(sys=G, **kw):
         return lambda tmp: Design.from_statespace(sys, **kw)
 
@@ -1464,7 +1469,7 @@ def _api_cases():
         ("codegen into None", method("codegen", None), r"out_dir must be a directory path"),
         ("codegen an unknown target", lambda tmp: seed().codegen(tmp / "c", target="avr"), r"^target must be one"),
         ("codegen force as text", lambda tmp: seed().codegen(tmp / "c", force="yes"), r"force must be True or False"),
-        ("a report into a directory", lambda tmp: CheckReport({}).to_json(tmp), r"exists and is a directory"),
+        ("a report into a directory", lambda tmp: _bare_check().to_json(tmp), r"exists and is a directory"),
         ("a run into a number", lambda tmp: seed().simulate(t_final=0.1).to_json(3), r"path must be a file path"),
         ("a sweep of a number", method("sweep", 3), r"spec must be a SweepSpec, a dict of its keys or a path"),
         (

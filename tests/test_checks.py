@@ -1,6 +1,7 @@
 """Assumptions, sampling adequacy, per-law stability and the check report (l1sym.analysis.check, l1sym.analysis.assumptions)."""
 
 import json
+import math
 import warnings
 
 import numpy as np
@@ -33,7 +34,7 @@ def quiet_check(cfg):
 
 @pytest.mark.slow
 def test_seed_report_follows_the_spec(seed):
-    rep = json.loads(json.dumps(quiet_check(seed)))  # JSON-clean
+    rep = json.loads(json.dumps(quiet_check(seed).to_dict()))  # JSON-clean
     assert set(rep["assumptions"]) == {"A1", "A2", "A3", "A4", "A5"}
     assert rep["assumptions"]["A5"]["holds"] is True
     assert rep["assumptions"]["A5"]["transmission_zeros"] == []
@@ -98,8 +99,8 @@ def test_leakage_closed_form_on_a_diagonal_example():
     model = design_model(np.diag([-3.0, -40.0]), [[5.0], [0.0]], [[1.0, 0.0]], B_2=[[0.0], [0.2]])
     adapt = design_adaptation(model, 2e-3, L_p=np.diag([-7.0, 0.0]))
     s = sampling_adequacy(adapt, model, limit=1.0)
-    np.testing.assert_allclose(s["leakage"], np.diag(np.exp(np.array([-10.0, -40.0]) * 2e-3)), rtol=1e-13, atol=1e-16)
-    assert s["worst_entry"] == [1, 1] and s["adequate"] is True
+    np.testing.assert_allclose(s.leakage, np.diag(np.exp(np.array([-10.0, -40.0]) * 2e-3)), rtol=1e-13, atol=1e-16)
+    assert s.worst_entry == (1, 1) and s.adequate is True and s.notes == ()
 
 
 def test_leakage_closed_form_on_a_triangular_example():
@@ -113,11 +114,11 @@ def test_leakage_closed_form_on_a_triangular_example():
         s = sampling_adequacy(adapt, model)
     ea, ed = np.exp(a * Ts), np.exp(d * Ts)
     expected = [[ea, c * (ea - ed) / (a - d) * b2 / b1], [0.0, ed]]
-    np.testing.assert_allclose(s["leakage"], expected, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(s.leakage, expected, rtol=1e-12, atol=1e-15)
     # the suggested Ts brings the worst channel's output-referred leakage to the 1 % target, not a long way under
-    lo = sampling_adequacy(design_adaptation(model, s["Ts_for_target"]), model)
-    assert lo["worst_output_leakage"] <= 0.01 + 1e-9
-    assert lo["worst_output_leakage"] > 0.0099
+    lo = sampling_adequacy(design_adaptation(model, s.Ts_for_target), model)
+    assert lo.worst_output_leakage <= 0.01 + 1e-9
+    assert lo.worst_output_leakage > 0.0099
 
 
 @pytest.mark.slow
@@ -186,9 +187,9 @@ def test_l1_condition_none_law_is_the_baseline_norm(seed):
     # with u_a = 0, G_m = (sI - A_m)^-1 B1 exactly
     direct = l1_norm(model.A_m, model.B_1, np.eye(2))
     out = l1_condition(model, law, (0.001, 0.0))
-    assert out["G_m_L1"] == pytest.approx(direct.value, rel=1e-10)
-    assert out["holds"] is (direct.value * 0.001 < 1)
-    assert out["K_max"] == pytest.approx(1.0 / (out["G_m_L1"] + out["G_um_L1"]), rel=1e-12)
+    assert out.G_m_L1 == pytest.approx(direct.value, rel=1e-10)
+    assert out.holds is (direct.value * 0.001 < 1)
+    assert out.K_max == pytest.approx(1.0 / (out.G_m_L1 + out.G_um_L1), rel=1e-12)
 
 
 @pytest.mark.parametrize("law_name", ["none", "matched", "dcgain", "original"])
@@ -207,15 +208,19 @@ def test_l1_condition_with_zero_lipschitz_bounds_is_decided_without_the_norms(la
         law = build_law(law_name, model, 20.0, 20.0)
     quick = l1_condition(model, law, (0.0, 0.0))
     full = l1_condition(model, law, (0.0, 0.0), norms=True)
-    assert quick["G_m_L1"] is None and quick["G_um_L1"] is None and quick["K_max"] is None
-    assert full["G_m_L1"] is not None
-    assert quick["holds"] is full["holds"]
+    # not computed: None, at the attribute and in the JSON alike
+    assert quick.G_m_L1 is None and quick.G_um_L1 is None and quick.K_max is None and not quick.norms_computed
+    assert quick.to_dict()["G_m_L1"] is None and quick.to_dict()["K_max"] is None
+    assert full.G_m_L1 is not None and full.norms_computed
+    assert quick.holds is full.holds
     hurwitz = all(np.max(np.linalg.eigvals(G.A).real) < 0 for G in reference_system(model, law))
-    assert quick["holds"] is (law_name != "original") and (hurwitz or law_name == "original")
+    assert quick.holds is (law_name != "original") and (hurwitz or law_name == "original")
     if law_name == "original":
-        assert "infinite" in quick["evidence"] and full["G_um_L1"] is None
+        # an infinite norm is inf at the attribute (unbounded), null in the JSON; no bound is tolerated then
+        assert "infinite" in quick.evidence and full.G_um_L1 == math.inf and full.K_max == 0.0
+        assert full.to_dict()["G_um_L1"] is None and full.to_dict()["K_max"] == 0.0
     else:
-        assert "not computed" in quick["evidence"] and full["K_max"] > 0
+        assert "not computed" in quick.evidence and 0 < full.K_max < math.inf
 
 
 def test_l1_finite_decides_as_the_norm_does():

@@ -58,7 +58,7 @@ def test_smooth_f1_has_no_note_and_its_json_is_unchanged():
     cfg = _seed("0.05")
     check = check_config(cfg, x=ORIGIN)
     margins = margins_config(cfg, ["original", "dcgain"], x=ORIGIN).to_dict()
-    for doc in (check, margins):
+    for doc in (check.to_dict(), margins):
         for law in ("original", "dcgain"):
             assert set(doc["laws"][law]["operating_point"]) == POINT_KEYS
         assert '"jumps"' not in json.dumps(doc)

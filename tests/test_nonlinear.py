@@ -280,7 +280,7 @@ def test_linear_plant_in_the_nonlinear_form_checks_and_margins_as_the_matrix_for
     matrix, nonlinear = linear_pair
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ca_, cb = check_config(matrix), check_config(nonlinear)
+        ca_, cb = check_config(matrix).to_dict(), check_config(nonlinear).to_dict()
         ma, mb = (
             margins_config(matrix, ("matched", "original", "dcgain")).to_dict(),
             margins_config(nonlinear, ("matched", "original", "dcgain")).to_dict(),

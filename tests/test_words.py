@@ -37,7 +37,7 @@ def axis_report():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         rep = check_config(config_from_dict(AXIS))
-    return json.loads(json.dumps(rep)), [str(w.message) for w in caught]
+    return json.loads(json.dumps(rep.to_dict())), [str(w.message) for w in caught]
 
 
 def test_circle_side_uses_the_one_stated_tolerance():

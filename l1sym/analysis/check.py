@@ -10,11 +10,14 @@
   ``r -> y``, ``f1 -> y``, ``f2 -> y`` against the baseline's, and the L1-norm
   condition;
 
-as a JSON-ready dict (SPEC §6, ``check``); :func:`l1sym.io.text.format_check` renders it.
+as a :class:`~l1sym.analysis.check_results.ConfigCheck` (attributes; ``.to_dict()`` the JSON, SPEC §6,
+``check``); :func:`l1sym.io.text.format_check` renders its JSON.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import warnings
 from typing import Any
 
@@ -37,8 +40,19 @@ from ..step.builder import Controller
 from ..threads import single_blas_call
 from ..tolerances import AXIS_RTOL, PBH_RTOL, UNIT_CIRCLE_TOL, ZERO_MATCH_RTOL
 from ..zeros import circle_side, radius_text, transmission_zeros
-from .assumptions import Verdict, assumption_1, assumption_2, assumption_3, assumption_4, assumption_5, h1_zeros
-from .bounds import THEOREM, law_bounds, reference_system
+from .assumptions import assumption_1, assumption_2, assumption_3, assumption_4, assumption_5, h1_zeros
+from .bounds import law_bounds, reference_system
+from .check_results import (
+    CheckSchedule,
+    CheckZeros,
+    ConfigCheck,
+    L1Condition,
+    LawCheck,
+    PathZeros,
+    SamplingAdequacy,
+    frozen_array,
+    pairs,
+)
 from .integrity import loop_consistency, model_consistency, require_consistent
 from .l1norm import MAX_STATES, l1_finite, l1_norm
 from .linearize import AnalysisPoint, LinearLoops, analysed_plant, law_loops, unscheduled_kind
@@ -58,12 +72,11 @@ __all__ = [
     "analysis_record",
     "inside_schedule",
     "pairs",
+    "ConfigCheck",
+    "LawCheck",
+    "L1Condition",
+    "SamplingAdequacy",
 ]
-
-
-def pairs(z) -> list[list[float]]:
-    """Complex numbers as ``[re, im]`` pairs (SPEC §6)."""
-    return [[float(np.real(v)), float(np.imag(v))] for v in np.atleast_1d(np.asarray(z, dtype=complex))]
 
 
 # -- sampling -------------------------------------------------------------------------------------
@@ -103,7 +116,7 @@ def output_leakage(adaptation: Adaptation, model: DesignModel, Ts: float | None 
 
 def sampling_adequacy(
     adaptation: Adaptation, model: DesignModel, *, limit: float = 0.05, target: float = 0.01
-) -> dict[str, Any]:
+) -> SamplingAdequacy:
     """Is ``Ts`` fine enough for the estimate: the leakage matrix ``B^-1 e^{A_s Ts} B``, its cost at the output
     (:func:`output_leakage`, the verdict) and the sample time that brings that cost within ``target``.
 
@@ -114,6 +127,11 @@ def sampling_adequacy(
     that matrix far from the identity's is uncertainty of one channel read as
     another's (for the seed, matched leaking into unmatched), in the ratio of the two channels' units; the
     verdict is judged on the output-referred fraction instead, which does not depend on units.
+
+    Returns
+    -------
+    SamplingAdequacy
+        ``leakage``, ``output_leakage``, ``adequate``, ``Ts_for_target``, ...; the warning also in ``notes``.
 
     Warns
     -----
@@ -141,21 +159,7 @@ def sampling_adequacy(
                 break
         Ts_target = lo
     channel = f"f1[{k}]" if k < model.m else f"f2[{k - model.m}]"
-    out = {
-        "leakage": leak.tolist(),
-        "worst_entry": [int(i), int(j)],
-        "worst_deviation": float(dev[i, j]),
-        "measure": "|H(0) (I - L) e_j| / |H(0) e_j| per channel j: the fraction of its steady-state effect on y "
-        "left uncancelled (L the leakage matrix, H(0) = [H1(0) H2(0)]); independent of units",
-        "output_leakage": [None if np.isnan(v) else float(v) for v in per],
-        "worst_channel": channel,
-        "worst_output_leakage": worst,
-        "limit": limit,
-        "target": target,
-        "Ts": Ts,
-        "Ts_for_target": Ts_target,
-        "adequate": worst <= limit,
-    }
+    notes: tuple[str, ...] = ()
     if worst > limit:
         msg = (
             f"sampling: at steady state the estimate leaves {100 * worst:.3g} % of {channel}'s effect on y "
@@ -170,9 +174,22 @@ def sampling_adequacy(
                 "error of a constant uncertainty (sampling.steady_state), which a slower loop, an integrator in "
                 "the baseline or a looser check.leakage_limit may accept"
             )
-        out["warning"] = msg
+        notes = (msg,)
         warnings.warn(msg, SamplingWarning, stacklevel=2)
-    return out
+    return SamplingAdequacy(
+        leakage=frozen_array(leak),
+        worst_entry=(int(i), int(j)),
+        worst_deviation=float(dev[i, j]),
+        output_leakage=frozen_array(per),
+        worst_channel=channel,
+        worst_output_leakage=worst,
+        limit=limit,
+        target=target,
+        Ts=Ts,
+        Ts_for_target=Ts_target,
+        adequate=worst <= limit,
+        notes=notes,
+    )
 
 
 def steady_state_offsets(
@@ -317,8 +334,9 @@ def _radius_words(rho: float, poles: np.ndarray) -> str:
     )
 
 
-def law_stability(loops: LinearLoops, law: LawBlock, controller: Controller) -> dict[str, Any]:
-    """Internal stability of one law's full sampled-data loop.
+def law_stability(loops: LinearLoops, law: LawBlock, controller: Controller) -> LawCheck:
+    """Internal stability of one law's full sampled-data loop (a realisable :class:`LawCheck` without its zeros,
+    L1-norm condition and operating point).
 
     ``unstable_law_poles`` are the poles ``e^{p Ts}`` of the law's own
     realisation outside the unit circle (for ``original`` on a
@@ -370,15 +388,16 @@ def law_stability(loops: LinearLoops, law: LawBlock, controller: Controller) -> 
         )
     for note in law.notes:
         evidence.append(note)
-    return {
-        "internally_stable": bool(stable),
-        "spectral_radius": rho,
-        "poles": pairs(poles),
-        "unstable_controller_poles": pairs(unstable_ctrl),
-        "unstable_law_poles": pairs(unstable_law),
-        "hidden_from_y": pairs(hidden),
-        "evidence": "; ".join(evidence),
-    }
+    return LawCheck(
+        realisable=True,
+        internally_stable=bool(stable),
+        spectral_radius=rho,
+        poles=frozen_array(poles, complex),
+        unstable_controller_poles=frozen_array(unstable_ctrl, complex),
+        unstable_law_poles=frozen_array(unstable_law, complex),
+        hidden_from_y=frozen_array(hidden, complex),
+        notes=tuple(evidence),
+    )
 
 
 def closed_loop_zeros(loops: LinearLoops, *, rtol: float = ZERO_MATCH_RTOL) -> dict[str, dict[str, Any]]:
@@ -444,13 +463,24 @@ def _axis_modes(G) -> np.ndarray:
 
 def l1_condition(
     model: DesignModel, law: LawBlock, K: tuple[float, float] | None, *, norms: bool = False
-) -> dict[str, Any]:
+) -> L1Condition:
     """The L1-norm condition ``||G_m||_L1 K1 + ||G_um||_L1 K2 < 1``.
 
     Parameters
     ----------
-    K : the Lipschitz bounds ``(K1, K2)``, or None when none is known
-    norms : compute the norms even when ``K1 = K2 = 0`` makes the condition hold whatever they are (for ``K_max``)
+    model : DesignModel
+    law : LawBlock
+        The law's realisation (its filters make the reference system).
+    K : tuple of float or None
+        The Lipschitz bounds ``(K1, K2)``, or None when none is known.
+    norms : bool
+        Compute the norms even when ``K1 = K2 = 0`` makes the condition hold whatever they are (for ``K_max``).
+
+    Returns
+    -------
+    L1Condition
+        ``holds`` (None: undecided), the norms (``inf`` infinite, None not computed), ``K_max`` (``inf``: any
+        bound is tolerated), the evidence in ``notes``.
 
     Notes
     -----
@@ -473,102 +503,102 @@ def l1_condition(
         used = [(name, G) for name, G in (("G_m", G_m), ("G_um", G_um)) if name == "G_m" or unmatched]
         infinite = [name for name, G in used if not l1_finite(G.A, G.B, G.C)]
         edge = [] if infinite else [(name, s) for name, G in used if (s := _axis_modes(G)).size]
-        out: dict[str, Any] = {
-            "G_m_L1": None,
-            "G_um_L1": None,
-            "K_max": None,
-            "K": [0.0, 0.0],
-            "value": 0.0,
-            "formula": formula,
-        }
+        zero = (0.0, 0.0)
         if edge:  # a mode within rounding of the imaginary axis that reaches x: finite or not is not decided
             where = "; ".join(f"{name}: s = {', '.join(complex_text(v) for v in s)}" for name, s in edge)
-            out.update(
+            return L1Condition(
                 holds=None,
+                formula=formula,
+                K=zero,
                 value=None,
-                evidence="undecided: the reference system has a mode within rounding of the imaginary axis that "
-                f"reaches x ({where}; |Re s| <= {AXIS_RTOL:g} of its fastest mode): at the edge of stability its L1 "
-                "norm is finite or not by less than the rounding",
+                notes=(
+                    "undecided: the reference system has a mode within rounding of the imaginary axis that "
+                    f"reaches x ({where}; |Re s| <= {AXIS_RTOL:g} of its fastest mode): at the edge of stability its "
+                    "L1 norm is finite or not by less than the rounding",
+                ),
             )
-        elif infinite:
-            out.update(
+        if infinite:
+            return L1Condition(
                 holds=False,
-                evidence=f"{' and '.join(infinite)} has an unstable mode that reaches x (H1^-1 unstable): its L1 norm "
-                "is infinite, so even K1 = K2 = 0 is not tolerated",
+                formula=formula,
+                K=zero,
+                value=0.0,
+                notes=(
+                    f"{' and '.join(infinite)} has an unstable mode that reaches x (H1^-1 unstable): its L1 norm "
+                    "is infinite, so even K1 = K2 = 0 is not tolerated",
+                ),
             )
-        else:
-            out.update(
-                holds=True,
-                evidence="K1 = K2 = 0 (f1 and f2 do not depend on x) and no unstable mode of the reference system "
+        return L1Condition(
+            holds=True,
+            formula=formula,
+            K=zero,
+            value=0.0,
+            notes=(
+                "K1 = K2 = 0 (f1 and f2 do not depend on x) and no unstable mode of the reference system "
                 "reaches x (its norms are finite): 0 < 1 whatever the norms, which were not computed",
-            )
-        return out
+            ),
+        )
     if G_um.n_states > MAX_STATES:
-        return {
-            "G_m_L1": None,
-            "G_um_L1": None,
-            "K_max": None,
-            "holds": None,
-            "formula": formula,
-            "evidence": f"not computed: the reference system has {G_um.n_states} states, beyond the {MAX_STATES} "
-            "the L1-norm routine serves here (its cost grows as states^3: a 50-state plant's "
-            "check took 26 s, a 100-state one's 11 min)",
-        }
+        return L1Condition(
+            holds=None,
+            formula=formula,
+            notes=(
+                f"not computed: the reference system has {G_um.n_states} states, beyond the {MAX_STATES} "
+                "the L1-norm routine serves here (its cost grows as states^3: a 50-state plant's "
+                "check took 26 s, a 100-state one's 11 min)",
+            ),
+        )
     try:
         Nm = l1_norm(G_m.A, G_m.B, G_m.C, G_m.D)
         Num = l1_norm(G_um.A, G_um.B, G_um.C, G_um.D) if unmatched else None
     except DimensionError as exc:
-        return {
-            "G_m_L1": None,
-            "G_um_L1": None,
-            "K_max": None,
-            "holds": None,
-            "formula": formula,
-            "evidence": f"not computed: {exc}",
-        }
+        return L1Condition(holds=None, formula=formula, notes=(f"not computed: {exc}",))
     gm, gum = Nm.value, (Num.value if Num else 0.0)
     total = gm + gum
-    out = {
-        "G_m_L1": gm,
-        "G_m_error_bound": Nm.error_bound,
-        "G_um_L1": gum if np.isfinite(gum) else None,
-        "G_um_error_bound": Num.error_bound if Num else 0.0,
-        "K_max": (1.0 / total if total > 0 else None) if np.isfinite(total) else 0.0,
-        "formula": formula,
-    }
-    if not np.isfinite(total):
-        out.update(
-            holds=False,
-            evidence="G_um has an unstable mode that reaches x (H1^-1 unstable): its L1 "
-            "norm is infinite, no Lipschitz bound is tolerated",
-        )
-    elif K is None:
-        out.update(
-            holds=None,
-            evidence=f"no Lipschitz bound known (give check.lipschitz or check.state_box); "
-            f"the condition tolerates K1 = K2 < {out['K_max']:.6g}",
-        )
-    else:
-        value = gm * K[0] + gum * K[1]
-        out.update(
-            K=list(K),
-            value=value,
-            holds=bool(value < 1.0),
-            evidence=f"||G_m|| K1 + ||G_um|| K2 = {gm:.6g} x {K[0]:.4g} + {gum:.6g} x {K[1]:.4g} = {value:.6g}"
-            f" {'<' if value < 1 else '>='} 1",
-        )
-    return out
-
-
-def _g_norms(l1: dict[str, Any]) -> tuple[float, float] | None:
-    """``||G_m||_L1``, ``||G_um||_L1`` of an ``l1_condition`` entry with their error bounds (None: not computed)."""
-    if l1.get("G_m_L1") is None:
-        return None
-    gum = l1.get("G_um_L1")
-    return (
-        l1["G_m_L1"] + l1.get("G_m_error_bound", 0.0),
-        float("inf") if gum is None else gum + l1.get("G_um_error_bound", 0.0),
+    computed = L1Condition(
+        holds=None,
+        formula=formula,
+        G_m_L1=gm,
+        G_m_error_bound=Nm.error_bound,
+        G_um_L1=gum if np.isfinite(gum) else math.inf,
+        G_um_error_bound=Num.error_bound if Num else 0.0,
+        K_max=(1.0 / total if total > 0 else math.inf) if np.isfinite(total) else 0.0,
     )
+    if not np.isfinite(total):
+        return dataclasses.replace(
+            computed,
+            holds=False,
+            notes=(
+                "G_um has an unstable mode that reaches x (H1^-1 unstable): its L1 "
+                "norm is infinite, no Lipschitz bound is tolerated",
+            ),
+        )
+    if K is None:
+        return dataclasses.replace(
+            computed,
+            notes=(
+                f"no Lipschitz bound known (give check.lipschitz or check.state_box); "
+                f"the condition tolerates K1 = K2 < {computed.K_max:.6g}",
+            ),
+        )
+    value = gm * K[0] + gum * K[1]
+    return dataclasses.replace(
+        computed,
+        holds=bool(value < 1.0),
+        K=K,
+        value=value,
+        notes=(
+            f"||G_m|| K1 + ||G_um|| K2 = {gm:.6g} x {K[0]:.4g} + {gum:.6g} x {K[1]:.4g} = {value:.6g}"
+            f" {'<' if value < 1 else '>='} 1",
+        ),
+    )
+
+
+def _g_norms(l1: L1Condition) -> tuple[float, float] | None:
+    """``||G_m||_L1``, ``||G_um||_L1`` of an ``l1_condition`` entry with their error bounds (None: not computed)."""
+    if l1.G_m_L1 is None or l1.G_um_L1 is None:
+        return None
+    return l1.G_m_L1 + (l1.G_m_error_bound or 0.0), l1.G_um_L1 + (l1.G_um_error_bound or 0.0)
 
 
 # -- the whole check ---------------------------------------------------------------------------------
@@ -577,14 +607,6 @@ def _g_norms(l1: dict[str, Any]) -> tuple[float, float] | None:
 def _depends_any(f) -> bool:
     t, x = ca.SX.sym("t"), ca.SX.sym("x", f.size1_in(1))
     return bool(ca.depends_on(f(t, x), ca.vertcat(t, x)))
-
-
-def _verdict_json(v: Verdict) -> dict[str, Any]:
-    d = v.as_dict()
-    for key in ("transmission_zeros",):
-        if key in d:
-            d[key] = pairs(d[key])
-    return d
 
 
 @single_blas_call
@@ -597,8 +619,8 @@ def check_config(
     x=None,
     l1_norms: bool = False,
     allow_jump: bool = False,
-) -> dict[str, Any]:
-    """Everything ``l1sym check`` reports for ``config`` (docs: json.rst, ``check``), as a JSON-ready dict.
+) -> ConfigCheck:
+    """Everything ``l1sym check`` reports for ``config`` (docs: json.rst, ``check``), as attributes.
 
     Parameters
     ----------
@@ -621,17 +643,30 @@ def check_config(
 
     Returns
     -------
-    dict
-        The document of ``l1sym check --json``.  Warnings raised on the way (sampling, near cancellations,
-        unstable realisations) are re-emitted and also listed under ``warnings``.
+    ConfigCheck
+        ``.assumptions``, ``.nmp_zeros``, ``.K_r``, ``.H1_dc``, ``.B_2``, ``.zeros``, ``.sampling`` and per law
+        ``.laws[law]`` (:class:`~l1sym.analysis.check_results.LawCheck`: ``internally_stable``,
+        ``spectral_radius``, ``poles`` as complex arrays, ``l1_condition``, ...); ``inf`` unbounded, ``None`` not
+        computed, prose in ``notes``.  ``.to_dict()`` is the document of ``l1sym check --json`` (and
+        ``report["laws"]`` its entry).  Warnings raised on the way (sampling, near cancellations, unstable
+        realisations) are re-emitted and also listed in ``warnings``.
+
+    Raises
+    ------
+    ConfigError
+        ``at`` for a config without a schedule, or outside the schedule's range.
 
     Examples
     --------
     >>> import l1sym
     >>> report = l1sym.check_config(l1sym.default_config())
-    >>> sorted(report["laws"])
+    >>> sorted(report.laws)
     ['dcgain', 'matched', 'none', 'original']
-    >>> report["laws"]["dcgain"]["internally_stable"]
+    >>> report.laws["dcgain"].internally_stable, round(report.laws["dcgain"].spectral_radius, 4)
+    (True, 0.995)
+    >>> report.laws["dcgain"].l1_condition.K_max is None  # K1 = K2 = 0: the norms were not needed
+    True
+    >>> report.to_dict()["laws"]["dcgain"]["internally_stable"]
     True
     """
     require_config(config, "check_config")
@@ -648,14 +683,16 @@ def check_config(
             )
         if design.scheduled and at is None:
             assert design.p_range is not None  # a scheduled design has its range
-            points = [
-                {"p": float(p), **_check(config, design.frozen(p), point.at(float(p)), l1_norms)} for p in design.nodes
-            ]
-            report = {
-                "name": config.name,
-                "Ts": config.controller.Ts,
-                "schedule": {"variable": design.variable, "range": list(design.p_range), "points": points},
-            }
+            points = tuple(
+                dataclasses.replace(_check(config, design.frozen(p), point.at(float(p)), l1_norms), p=float(p))
+                for p in design.nodes
+            )
+            p_lo, p_hi = design.p_range
+            report = ConfigCheck(
+                name=config.name,
+                Ts=config.controller.Ts,
+                schedule=CheckSchedule(variable=design.variable, range=(p_lo, p_hi), points=points),
+            )
         else:
             frozen = design
             if design.scheduled:
@@ -674,9 +711,7 @@ def check_config(
             "part of [uncertainty], so A1, A2 and the L1-norm condition do not account for it; only the "
             "simulator flies it"
         )
-    report["warnings"] = seen
-    report.update(plant_record(config, design))
-    return report
+    return dataclasses.replace(report, warnings=tuple(seen), plant_record=plant_record(config, design))
 
 
 def analysis_record(plant, at: AnalysisPoint) -> dict[str, Any]:
@@ -703,7 +738,12 @@ def inside_schedule(at: float | None, design: ScheduledDesign) -> float:
     return float(at)
 
 
-def _check(config: Config, design: ScheduledDesign, at: AnalysisPoint, l1_norms: bool = False) -> dict[str, Any]:
+def _complex(pair_list) -> np.ndarray:
+    """``[re, im]`` pairs back as a read-only complex array (exactly: the pairs are the doubles)."""
+    return frozen_array([complex(re, im) for re, im in pair_list], complex)
+
+
+def _check(config: Config, design: ScheduledDesign, at: AnalysisPoint, l1_norms: bool = False) -> ConfigCheck:
     """The check of one LTI (or frozen) design at ``at``."""
     c, chk = config.controller, config.check
     model = design.nominal
@@ -721,37 +761,26 @@ def _check(config: Config, design: ScheduledDesign, at: AnalysisPoint, l1_norms:
     }
     adaptation = design_adaptation(model, c.Ts, c.L_p)
     consistency = model_consistency(model, default_B2=config.plant.B_2 is None, zeros=zeros)
-    report: dict[str, Any] = {
-        "name": config.name,
-        "assumptions": {k: _verdict_json(v) for k, v in assumptions.items()},
-        "nmp_zeros": pairs(zeros["classification"].unstable),
-        "K_r": model.K_r.tolist(),
-        "H1_dc": model.H1_dc.tolist(),
-        "B_2": model.B_2.tolist(),
-        "zeros": {
-            "H1": pairs(zeros["zeros"]),
-            "H1_ab08nd": pairs(zeros["zeros_ab08nd"]),
-            "methods_agree_to": zeros["max_difference"],
-            "H1_marginal": pairs(zeros["classification"].marginal),
-            "near_cancellations": [pairs(p) for p in zeros["near_cancellations"]],
-            "uncontrollable_modes": pairs(zeros["uncontrollable_modes"]),
-            "unobservable_modes": pairs(zeros["unobservable_modes"]),
-            "H2": h2_zeros(model),
-            "H2_transmission": h2_transmission_zeros(model),
-            "original_properness": original_properness(model, c.filter_order),
-        },
-        "sampling": sampling_adequacy(adaptation, model, limit=chk.leakage_limit),
-        "plant": {"input_gain": unc.Lambda.tolist(), "input_delay": unc.tau},
-        "Ts": c.Ts,
-        "baseline": c.baseline,
-    }
+    check_zeros = CheckZeros(
+        H1=frozen_array(zeros["zeros"], complex),
+        H1_ab08nd=frozen_array(zeros["zeros_ab08nd"], complex),
+        methods_agree_to=zeros["max_difference"],
+        H1_marginal=frozen_array(zeros["classification"].marginal, complex),
+        near_cancellations=tuple(frozen_array(np.atleast_1d(p), complex) for p in zeros["near_cancellations"]),
+        uncontrollable_modes=frozen_array(zeros["uncontrollable_modes"], complex),
+        unobservable_modes=frozen_array(zeros["unobservable_modes"], complex),
+        H2=tuple(_complex(z) for z in h2_zeros(model)),
+        H2_transmission=_complex(h2_transmission_zeros(model)),
+        original_properness=original_properness(model, c.filter_order),
+    )
+    sampling = sampling_adequacy(adaptation, model, limit=chk.leakage_limit)
     f_const = [np.asarray(f(0.0, np.zeros(model.n))).reshape(-1) for f in (unc.f1, unc.f2)]
     if not any(_depends_any(f) for f in (unc.f1, unc.f2)):
-        report["sampling"]["steady_state"] = steady_state_offsets(
-            model, adaptation, np.concatenate(f_const), unc.Lambda
+        sampling = dataclasses.replace(
+            sampling, steady_state=steady_state_offsets(model, adaptation, np.concatenate(f_const), unc.Lambda)
         )
     K = chk.lipschitz if chk.lipschitz is not None else (tuple(a2.data["K"]) if a2.holds else None)
-    laws: dict[str, Any] = {}
+    laws: dict[str, LawCheck] = {}
     bounds: dict[str, Any] = {}
     base_zeros = None
     known: dict[tuple, Any] = {}  # what the laws' bounds share, computed once (bounds.law_bounds)
@@ -759,20 +788,12 @@ def _check(config: Config, design: ScheduledDesign, at: AnalysisPoint, l1_norms:
     order = ["none"] + [law for law in wanted if law != "none"]
     for law, controller, point, loops, error in law_loops(config, design, plant, order, at):
         if error is not None:
-            laws[law] = {
-                "realisable": False,
-                "internally_stable": None,
-                "spectral_radius": None,
-                "poles": [],
-                "unstable_controller_poles": [],
-                "unstable_law_poles": [],
-                "evidence": str(error),
-            }
+            laws[law] = LawCheck(realisable=False, notes=(str(error),))
             continue
         if controller.law.unstable:
             warnings.warn(f"law '{law}': {controller.law.notes[0]}", UnstableRealisationWarning, stacklevel=2)
         consistency += loop_consistency(loops, controller)
-        entry = {"realisable": True, **law_stability(loops, controller.law, controller)}
+        entry = law_stability(loops, controller.law, controller)
         zc = closed_loop_zeros(loops)
         if law == "none":
             base_zeros = zc
@@ -780,23 +801,32 @@ def _check(config: Config, design: ScheduledDesign, at: AnalysisPoint, l1_norms:
         assert base_zeros is not None  # the law "none" comes first
         for path, zz in zc.items():
             added, removed = _compare_zeros(zz["transmission"], base_zeros[path]["transmission"])
-            paths[path] = {
-                "zeros": pairs(zz["transmission"]),
-                "cancelled": pairs(zz["cancelled"]),
-                "added_vs_baseline": pairs(added),
-                "removed_vs_baseline": pairs(removed),
-            }
-        entry["closed_loop_zeros"] = paths
-        entry["l1_condition"] = l1_condition(model, controller.law, K, norms=l1_norms)
-        entry["operating_point"] = point.as_dict()
+            paths[path] = PathZeros(
+                zeros=frozen_array(zz["transmission"], complex),
+                cancelled=frozen_array(zz["cancelled"], complex),
+                added_vs_baseline=frozen_array(added, complex),
+                removed_vs_baseline=frozen_array(removed, complex),
+            )
+        condition = l1_condition(model, controller.law, K, norms=l1_norms)
+        entry = dataclasses.replace(entry, closed_loop_zeros=paths, l1_condition=condition, operating_point=point)
         if law in wanted:
             laws[law] = entry
-            bounds[law] = law_bounds(
-                config, design, plant, controller, G_norms=_g_norms(entry["l1_condition"]), known=known
-            )
-    report["laws"] = laws
-    report["bounds"] = {"theorem": THEOREM, "laws": {law: b.to_dict() for law, b in bounds.items()}}
-    report["analysis"] = analysis_record(plant, at)
+            bounds[law] = law_bounds(config, design, plant, controller, G_norms=_g_norms(condition), known=known)
     require_consistent(consistency, "assumption verdicts or stability")
-    report["consistency"] = [c.as_dict() for c in consistency]
-    return report
+    return ConfigCheck(
+        name=config.name,
+        assumptions=assumptions,
+        nmp_zeros=frozen_array(zeros["classification"].unstable, complex),
+        K_r=frozen_array(model.K_r),
+        H1_dc=frozen_array(model.H1_dc),
+        B_2=frozen_array(model.B_2),
+        zeros=check_zeros,
+        sampling=sampling,
+        plant={"input_gain": unc.Lambda.tolist(), "input_delay": unc.tau},
+        Ts=c.Ts,
+        baseline=c.baseline,
+        laws=laws,
+        bounds=bounds,
+        analysis=analysis_record(plant, at),
+        consistency=tuple(consistency),
+    )

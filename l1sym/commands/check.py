@@ -22,16 +22,15 @@ def handle(args, out) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # they are listed in the summary and the JSON
         report = check_config(config, **operating_point(args))
+    doc = report.to_dict()
     if args.plot:
-        if "schedule" in report:
+        if report.schedule is not None:
             plot_schedule(
-                report, None, args.plot, title=f"{config.name}: zeros and stability along the schedule", outputs=out
+                doc, None, args.plot, title=f"{config.name}: zeros and stability along the schedule", outputs=out
             )
         else:
-            plot_pole_zero(
-                report, args.plot, title=f"{config.name}: closed-loop poles and disturbance zeros", outputs=out
-            )
+            plot_pole_zero(doc, args.plot, title=f"{config.name}: closed-loop poles and disturbance zeros", outputs=out)
     if args.json:
-        out.write_json(args.json, report)
-    say(format_check(report))
+        out.write_json(args.json, doc)
+    say(format_check(doc))
     return EXIT_OK

@@ -229,8 +229,6 @@ def _analyse(task: dict[str, Any], out: dict[str, Any]) -> None:
         controller = controller_from_config(config, law, design=design)
         K = _l1_constants(config, true_plant_from_config(config, design))
         cond = l1_condition(design.nominal, controller.law, K)
-        k_max = cond.get("K_max")
-        out["values"]["l1_norm_margin"] = math.nan if k_max is None else float(k_max)
-        holds = cond.get("holds")
-        out["values"]["l1_norm_condition"] = math.nan if holds is None else float(bool(holds))
-        out["detail"]["l1_evidence"] = cond.get("evidence")
+        out["values"]["l1_norm_margin"] = math.nan if cond.K_max is None else float(cond.K_max)
+        out["values"]["l1_norm_condition"] = math.nan if cond.holds is None else float(bool(cond.holds))
+        out["detail"]["l1_evidence"] = cond.evidence
