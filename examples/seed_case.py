@@ -30,11 +30,11 @@ print(f"output gap between the laws: largest {transient:.3e}, at t_final {final:
 assert final < 1e-6
 
 with warnings.catch_warnings():
-    warnings.simplefilter("ignore", l1sym.SamplingWarning)  # the seed's Ts leakage note; it is in report["warnings"]
+    warnings.simplefilter("ignore", l1sym.SamplingWarning)  # the seed's Ts leakage note; it is in report.warnings
     report = design.check(["original", "dcgain"])
-print("A5 (minimum phase):", report["assumptions"]["A5"]["holds"])
-for law, entry in report["laws"].items():
-    print(f"  {law:9s} internally stable: {entry['internally_stable']}, spectral radius {entry['spectral_radius']:.6f}")
+print("A5 (minimum phase):", report.assumptions["A5"].holds)
+for law, entry in report.laws.items():
+    print(f"  {law:9s} internally stable: {entry.internally_stable}, spectral radius {entry.spectral_radius:.6f}")
 
 margins = design.margins(["original", "dcgain"])
 print(margins.summary())

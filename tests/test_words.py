@@ -129,13 +129,13 @@ def test_the_sampling_verdict_does_not_depend_on_units():
         warnings.simplefilter("ignore")
         runs = [sampling_adequacy(design_adaptation(m, 0.02), m) for m in (ft, hft, deg)]
     # the old entry-wise measure moves with the units (an off-diagonal entry maps f_j to sigma_i in their ratio) ...
-    devs = [r["worst_deviation"] for r in runs]
+    devs = [r.worst_deviation for r in runs]
     assert max(devs) / min(devs) > 10
     # ... the verdict's measure, the advised Ts and the words do not
     for r in runs[1:]:
-        np.testing.assert_allclose(r["output_leakage"], runs[0]["output_leakage"], rtol=1e-9)
-        assert r["Ts_for_target"] == pytest.approx(runs[0]["Ts_for_target"], rel=1e-5)
-        assert r["adequate"] == runs[0]["adequate"]
+        np.testing.assert_allclose(r.output_leakage, runs[0].output_leakage, rtol=1e-9)
+        assert r.Ts_for_target == pytest.approx(runs[0].Ts_for_target, rel=1e-5)
+        assert r.adequate == runs[0].adequate
 
 
 def test_output_leakage_against_the_simulated_steady_state():
@@ -167,16 +167,17 @@ def test_advice_that_is_no_rate_to_adopt_says_what_it_measures():
     model = design_model(np.diag([-3.0, -400.0]), [[5.0], [0.0]], [[1.0, 1.0]], B_2=[[0.0], [0.2]])
     with pytest.warns(SamplingWarning) as rec:
         s = sampling_adequacy(design_adaptation(model, 0.01), model)  # 1 - e^{-4} of f2's effect is left
-    assert s["adequate"] is False and s["worst_channel"] == "f2[0]"
-    assert s["worst_output_leakage"] == pytest.approx(1 - np.exp(-4.0), rel=1e-12)
-    assert s["Ts_for_target"] < 0.1 * s["Ts"]
+    assert s.adequate is False and s.worst_channel == "f2[0]"
+    assert s.worst_output_leakage == pytest.approx(1 - np.exp(-4.0), rel=1e-12)
+    assert s.Ts_for_target < 0.1 * s.Ts
     text = next(str(w.message) for w in rec if "uncancelled" in str(w.message))
     assert "not a rate to adopt" in text and "steady-state error of a constant uncertainty" in text
+    assert s.notes == (text,) and s.to_dict()["warning"] == text  # the prose apart from the numbers
     # one that is a rate to adopt is advised plainly
     with pytest.warns(SamplingWarning) as rec:
         s = sampling_adequacy(design_adaptation(model, 2.5e-4), model)
     text = next(str(w.message) for w in rec if "uncancelled" in str(w.message))
-    assert s["Ts_for_target"] >= 0.1 * s["Ts"] and "brings every channel within 1 %" in text
+    assert s.Ts_for_target >= 0.1 * s.Ts and "brings every channel within 1 %" in text
 
 
 # -- zeros of H2 -------------------------------------------------------------------------------------------------
@@ -325,9 +326,10 @@ def test_the_nmp_case_counts_one_open_loop_pole_by_two_methods():
     cfg = load_config(ROOT / "analysis" / "cases" / "nmp_gamma.toml")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rep = check_config(cfg)
+        check = check_config(cfg)
         e = margins_config(cfg, laws=["dcgain"]).laws["dcgain"].to_dict()
-    z = np.array([complex(*p) for p in rep["laws"]["dcgain"]["unstable_controller_poles"]])
+    rep = check.to_dict()  # the study's sentences read the JSON
+    z = check.laws["dcgain"].unstable_controller_poles
     n = int(np.sum(circle_side(z) == "outside"))
     assert n == e["open_loop_unstable_poles"] == 1
     assert "has 1 pole outside the unit circle" in st.controller_pole_sentence(rep["laws"], rep["Ts"])
@@ -790,7 +792,7 @@ def test_the_sampling_sentence_follows_the_verdicts_measure():
     model = design_model_from_config(default_config().plant)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        s = sampling_adequacy(design_adaptation(model, 1e-3), model)
+        s = sampling_adequacy(design_adaptation(model, 1e-3), model).to_dict()  # the study reads the JSON
     assert s["worst_deviation"] > 1.9 and s["worst_output_leakage"] < 0.01  # the entry and the measure disagree
     text = st.sampling_sentence(s)
     assert "worst entry is (2,1) = 1.9900 (the identity's is 0)" in text

@@ -725,7 +725,8 @@ def runs_figure(runs, *, title="", signals=("y", "u_a", "sigma_hat"), xlim=None,
 def plot_pole_zero(
     report: dict[str, Any], path: str | Path, *, laws: Sequence[str] | None = None, title: str = "", outputs=None
 ) -> Path:
-    """Pole-zero maps of several laws' closed loops overlaid (from :func:`l1sym.analysis.check.check_config`).
+    """Pole-zero maps of several laws' closed loops overlaid (the JSON document of
+    :func:`l1sym.analysis.check.check_config`, its ``to_dict()``).
 
     Left: the z-plane around z = 1 (where a fast-sampled loop's dynamics
     crowd), with the unit circle; poles and zeros farther than 0.5 from z = 1
@@ -1200,7 +1201,7 @@ def plot_sweep(result, path: str | Path, *, title: str = "", outputs=None, names
 def plot_schedule(
     check: dict[str, Any] | None, margins: dict[str, Any] | None, path: str | Path, *, title: str = "", outputs=None
 ) -> Path:
-    """A scheduled design along its table nodes: from a check report the right-half-plane zeros of ``H1``
+    """A scheduled design along its table nodes: from a check report (its JSON) the right-half-plane zeros of ``H1``
     and each law's closed-loop spectral radius; from a margins report each law's gain, phase, delay and
     disk margins.  Every panel has p on x (the schedule's variable) and a plain (offset-free) y axis on at least
     :data:`MIN_REL_SPAN` of its values (a margin constant to 1e-3 dB is drawn flat)."""

@@ -210,7 +210,7 @@ def _trim_lines(report: dict[str, Any]) -> list[str]:
 
 def format_check(report: dict[str, Any]) -> str:
     """The summary ``l1sym check`` prints: assumptions, zeros, sampling, per-law stability (per node when
-    scheduled)."""
+    scheduled), from the check's JSON document (:meth:`~l1sym.analysis.check_results.ConfigCheck.to_dict`)."""
     if "schedule" in report:
         sch = report["schedule"]
         var = sch["variable"]
