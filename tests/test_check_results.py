@@ -105,9 +105,9 @@ def test_the_check_cannot_be_changed(seed_check):
 
 
 def test_a_bad_use_says_what_was_expected(seed_check):
-    with pytest.raises(KeyError, match=r"'law' is not a key of l1sym check --json here; the keys are name, "):
+    with pytest.raises(KeyError, match=r"'law' is not a key of the check's JSON document here; the keys are name, "):
         seed_check["law"]
-    with pytest.raises(TypeError, match=r"indexed by a key of l1sym check --json \(a str\); got int 0"):
+    with pytest.raises(TypeError, match=r"indexed by a key of its JSON document \(a str\); got int 0"):
         seed_check[0]  # type: ignore[index]
     with pytest.raises(TypeError, match=r"got neither: assumptions, nmp_zeros, K_r, .* missing"):
         ConfigCheck(name="x", Ts=1e-3)

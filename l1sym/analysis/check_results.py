@@ -1,6 +1,6 @@
 """What :func:`~l1sym.check_config` returns: values with attributes, and ``.to_dict()`` for the check JSON.
 
-The conventions of the margin engine's results (:mod:`l1sym.analysis.allmargin.results`), as python-control's
+The conventions of the margin engine's results (``l1sym.analysis.allmargin.results``), as python-control's
 and scipy's result objects:
 
 * an **unbounded** quantity is ``math.inf`` (an infinite L1 norm, a Lipschitz bound ``K_max`` that any bound
@@ -64,7 +64,7 @@ def _joined(notes: tuple[str, ...]) -> str:
 @dataclass(frozen=True, kw_only=True)
 class L1Condition:
     """The L1-norm condition ``||G_m||_L1 K1 + ||G_um||_L1 K2 < 1`` of one law
-    (:func:`~l1sym.analysis.check.l1_condition`; JSON ``laws.<law>.l1_condition``).
+    (``l1sym.analysis.check.l1_condition``; JSON ``laws.<law>.l1_condition``).
 
     Attributes
     ----------
@@ -256,7 +256,7 @@ class CheckZeros:
     H2_transmission : ndarray of complex
         The transmission zeros of ``H2`` as a whole (the same for every basis of ``B_2``).
     original_properness : dict
-        Is ``C2 H1^-1 H2`` proper with the config's filter orders (:func:`~l1sym.analysis.check.original_properness`).
+        Is ``C2 H1^-1 H2`` proper with the config's filter orders (``l1sym.analysis.check.original_properness``).
     """
 
     H1: np.ndarray
@@ -294,7 +294,7 @@ LEAKAGE_MEASURE = (
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class SamplingAdequacy:
-    """Is ``Ts`` fine enough for the estimate (:func:`~l1sym.analysis.check.sampling_adequacy`; JSON ``sampling``).
+    """Is ``Ts`` fine enough for the estimate (``l1sym.analysis.check.sampling_adequacy``; JSON ``sampling``).
 
     Attributes
     ----------
@@ -306,7 +306,7 @@ class SamplingAdequacy:
     worst_deviation : float
     output_leakage : ndarray
         Per uncertainty channel, the fraction of its steady-state effect on y left uncancelled (``nan`` for a
-        channel with no steady-state effect on y); :data:`LEAKAGE_MEASURE` in words.
+        channel with no steady-state effect on y); ``LEAKAGE_MEASURE`` in words.
     worst_channel : str
         ``f1[i]`` or ``f2[i]``, the channel of ``worst_output_leakage``.
     worst_output_leakage : float
@@ -318,7 +318,7 @@ class SamplingAdequacy:
         ``worst_output_leakage <= limit``.
     steady_state : dict or None
         Each law's predicted steady state under the constant uncertainty
-        (:func:`~l1sym.analysis.check.steady_state_offsets`); None when the uncertainty depends on t or x.
+        (``l1sym.analysis.check.steady_state_offsets``); None when the uncertainty depends on t or x.
     notes : tuple of str
         The warning when the sampling is not adequate.
     """
@@ -510,11 +510,11 @@ class ConfigCheck:
         """The JSON document's entry ``key`` (``to_dict()[key]``: plain lists and dicts)."""
         if not isinstance(key, str):
             raise TypeError(
-                f"a check result is indexed by a key of l1sym check --json (a str); got {type(key).__name__} {key!r}"
+                f"a check result is indexed by a key of its JSON document (a str); got {type(key).__name__} {key!r}"
             )
         doc = self.to_dict()
         if key not in doc:
-            raise KeyError(f"{key!r} is not a key of l1sym check --json here; the keys are {', '.join(doc)}")
+            raise KeyError(f"{key!r} is not a key of the check's JSON document here; the keys are {', '.join(doc)}")
         return doc[key]
 
     def get(self, key: str, default: Any = None) -> Any:
