@@ -88,6 +88,10 @@ def test_the_check_cannot_be_changed(seed_check):
         seed_check.name = "other"  # type: ignore[misc]
     with pytest.raises(dataclasses.FrozenInstanceError):
         seed_check.laws["dcgain"].internally_stable = False  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        seed_check.assumptions["A5"].holds = False  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        seed_check.laws["dcgain"].l1_condition.K_max = 1.0  # type: ignore[misc,union-attr]
     for arr in (seed_check.laws["dcgain"].poles, seed_check.K_r, seed_check.B_2, seed_check.sampling.leakage):
         with pytest.raises(ValueError, match="read-only"):
             arr[0] = 0.0

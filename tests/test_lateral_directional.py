@@ -171,16 +171,17 @@ def test_nmp_case_is_flagged_unstable_with_the_zero_named():
     assert law.unstable
     rep = quiet(check_config, NMP)
     zero = 9.866184735169943  # the pencil's zero, checked above by four codes
-    assert rep["nmp_zeros"] == [[pytest.approx(zero, rel=1e-9), 0.0]]
-    assert rep["assumptions"]["A5"]["holds"] is False and "9.86618" in rep["assumptions"]["A5"]["evidence"]
-    orig, dc = rep["laws"]["original"], rep["laws"]["dcgain"]
+    assert rep.nmp_zeros.tolist() == [pytest.approx(zero, rel=1e-9)]  # complex, imaginary part 0
+    assert rep.assumptions["A5"].holds is False and "9.86618" in rep.assumptions["A5"].evidence
+    orig, dc = rep.laws["original"], rep.laws["dcgain"]
     z = np.exp(zero * NMP.controller.Ts)
-    assert orig["internally_stable"] is False
-    assert orig["spectral_radius"] == pytest.approx(z, rel=1e-9)
-    assert orig["unstable_law_poles"] == [[pytest.approx(z, rel=1e-9), 0.0]]
-    assert orig["hidden_from_y"] and orig["hidden_from_y"][0][0] == pytest.approx(z, rel=1e-9)
-    assert "9.86618" in orig["evidence"] and "unobservable from y" in orig["evidence"]
-    assert dc["internally_stable"] is True and dc["spectral_radius"] < 1.0
+    assert orig.internally_stable is False
+    assert orig.spectral_radius == pytest.approx(z, rel=1e-9)
+    assert orig.unstable_law_poles.tolist() == [pytest.approx(z, rel=1e-9)]
+    assert orig.hidden_from_y.size and orig.hidden_from_y[0].real == pytest.approx(z, rel=1e-9)
+    assert "9.86618" in orig.evidence and any("unobservable from y" in n for n in orig.notes)
+    assert dc.internally_stable is True and dc.spectral_radius < 1.0
+    assert rep["nmp_zeros"] == [[pytest.approx(zero, rel=1e-9), 0.0]]  # the JSON's [re, im]
     short = NMP.replace(simulation={"t_final": 3.0})
     assert not quiet(simulate_config, short, "dcgain").diverged
     run = quiet(simulate_config, short, "original")

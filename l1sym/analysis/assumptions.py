@@ -55,9 +55,10 @@ DISCONTINUOUS_OPS = {
 }
 
 
-@dataclass
+@dataclass(frozen=True)
 class Verdict:
-    """The decision on one assumption."""
+    """The decision on one assumption: ``holds`` (True, False, or None: cannot be decided from the model alone),
+    the ``evidence`` in words, and the numbers it rests on (``data``: the JSON's other keys)."""
 
     holds: bool | None
     evidence: str

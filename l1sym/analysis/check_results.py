@@ -380,6 +380,9 @@ class ConfigCheck:
     """What :func:`~l1sym.check_config` returns: the document of ``l1sym check --json`` (docs/json.rst, ``check``)
     as attributes; ``.to_dict()`` is that JSON.
 
+    Frozen: no attribute can be reassigned (nor one of the results inside it), and the arrays are read-only; the
+    dicts that hold them (``laws``, ``assumptions``, ...) are plain dicts.
+
     For a scheduled config analysed at every table node, ``schedule`` holds one :class:`ConfigCheck` per node and
     the attributes of the LTI document are None here (not computed for the whole schedule).
 
