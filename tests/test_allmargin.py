@@ -1178,3 +1178,81 @@ def test_bad_keyword_arguments_are_l1sym_errors_naming_them():
         allmargin(L, delay_model=3)
     with pytest.raises(L1symError, match=r"delay_loop\(0, 0\) did not return a loop"):
         allmargin(L, delay_loop=lambda delta, channel: "x")
+
+
+# -- the engine's own scalar searches and one-point response: SciPy's and freqresp's values to the last bit ---------
+def _scalar_cases(count: int):
+    """Smooth functions of one variable (polynomials, sines, exponentials, shifted cubics) with random brackets."""
+    rng = np.random.default_rng(28)
+    for trial in range(count):
+        c = rng.normal(size=6)
+        kind = trial % 4
+        if kind == 0:
+            f = lambda x, c=c: float(np.polyval(c, x))  # noqa: E731
+        elif kind == 1:
+            f = lambda x, c=c: math.sin(3 * c[0] * x + c[1]) + 0.3 * c[2]  # noqa: E731
+        elif kind == 2:
+            f = lambda x, c=c: math.exp(c[0] * x) - abs(c[1]) - 0.5  # noqa: E731
+        else:
+            f = lambda x, c=c: (x - c[0]) ** 3 * abs(c[1]) + 1e-3 * c[2]  # noqa: E731
+        a, b = sorted(rng.uniform(-3.0, 3.0, size=2))
+        yield f, float(a), float(b)
+
+
+def _outcome(search, f, a: float, b: float, **tolerances):
+    try:
+        return "root", search(f, a, b, **tolerances)
+    except (ValueError, RuntimeError) as exc:
+        return type(exc).__name__, None
+
+
+def test_engine_brentq_is_scipys_to_the_last_bit():
+    """The engine's Brent root search (no scipy.optimize import on the margins path) returns SciPy's root bit for
+    bit, or fails as SciPy does (one sign at both ends), at every tolerance the engine uses."""
+    from l1sym.analysis.allmargin.scalar import brentq as engine_brentq
+
+    roots = 0
+    for f, a, b in _scalar_cases(500):
+        for xtol, rtol, maxiter in ((1e-300, 4 * np.finfo(float).eps, 200), (1e-15, 1e-12, 100), (1e-13, 8.9e-16, 100)):
+            tolerances = dict(xtol=xtol, rtol=rtol, maxiter=maxiter)
+            ours, scipys = (_outcome(search, f, a, b, **tolerances) for search in (engine_brentq, brentq))
+            assert ours == scipys, (a, b, xtol, rtol)
+            roots += ours[0] == "root"
+    assert roots > 400  # most brackets hold a root: the comparison is of roots, not of refusals
+    with pytest.raises(ValueError, match="NaN"):
+        engine_brentq(lambda x: math.nan if x > 0.5 else x - 0.7, 0.0, 1.0)
+
+
+def test_engine_bounded_minimum_is_scipys_to_the_last_bit():
+    """The engine's bounded Brent minimum search gives SciPy's ``minimize_scalar(method="bounded")`` x and f(x) bit
+    for bit, at the engine's tolerances (1e-13 and 1e-14 of the upper bound) and SciPy's default."""
+    from l1sym.analysis.allmargin.scalar import minimize_bounded
+
+    for f, a, b in _scalar_cases(500):
+        for xatol in (1e-5, 1e-13 * max(b, 1e-300), 1e-14 * max(abs(b), 1e-300)):
+            res = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": xatol})
+            assert minimize_bounded(f, a, b, xatol=xatol) == (float(res.x), float(res.fun))
+
+
+def test_point_response_is_freqresps_value_to_the_last_bit():
+    """``point_response`` (the root searches' L at one frequency) equals ``freqresp`` at that one frequency bit for
+    bit: continuous and discrete, on a pole (inf), at infinity (D), a static loop."""
+    from l1sym.analysis.allmargin.loop import freqresp, point_response
+
+    rng = np.random.default_rng(3)
+    for n, dt in ((1, 0.0), (5, 0.0), (8, 0.01), (30, 0.002), (45, 0.0)):
+        A = rng.normal(size=(n, n)) - 2.0 * np.eye(n)
+        loop = as_loop((A, rng.normal(size=(n, 1)), rng.normal(size=(1, n)), rng.normal(size=(1, 1)), dt))
+        one = point_response(loop)
+        top = math.pi / dt if dt else 1e4
+        for w in [0.0, top, *rng.uniform(0.0, top, size=40)]:
+            assert one(w) == complex(freqresp(loop, [w])[0, 0, 0])
+            assert one(w) == complex(freqresp(loop, [w])[0, 0, 0])  # the second call: the first's value
+    integ = as_loop((np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1)), 0.0))
+    on_pole = point_response(integ)(0.0)
+    assert math.isinf(on_pole.real) and repr(on_pole) == repr(complex(freqresp(integ, [0.0])[0, 0, 0]))  # on the pole
+    assert point_response(integ)(math.inf) == 0.0  # L(inf) = D
+    static = as_loop((np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.full((1, 1), 0.5), 0.1))
+    assert point_response(static)(1.0) == 0.5
+    with pytest.raises(DimensionError, match="single-input"):
+        point_response(as_loop((np.eye(2) * -1, np.eye(2), np.eye(2), np.zeros((2, 2)), 0.0)))

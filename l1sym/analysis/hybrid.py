@@ -42,6 +42,7 @@ from .allmargin import STABLE_TOL, VERIFY_REL, Check, HybridChannelMargins, Mult
 from .allmargin.constants import PADE_STEP
 from .allmargin.delay import exact_delay_margin
 from .allmargin.results import worst_channel_summary
+from .allmargin.scalar import brentq
 from .allmargin.verify import _pade_chain
 
 __all__ = [
@@ -151,8 +152,6 @@ def _rho(M: np.ndarray) -> float:
 
 def _gain_margin(rho, upward: bool) -> tuple[float | None, str]:
     """The nearest gain beyond 1 (above or below) where ``rho(k)`` reaches 1: scan, then Brent in log k."""
-    from scipy.optimize import brentq  # here: scipy.optimize (0.15-0.35 s) only for a continuous break
-
     steps = int(math.ceil(math.log(GAIN_LIMIT) / math.log(GAIN_STEP)))
     sign = 1.0 if upward else -1.0
     prev = 0.0

@@ -36,7 +36,8 @@ from .constants import (
     EXTREMUM_BAND,
     MAG_NOISE,
 )
-from .loop import _segment_ids, _sign_roots, as_loop, boundary_frequencies, freqresp, frequency_grid
+from .loop import _segment_ids, _sign_roots, as_loop, boundary_frequencies, freqresp, frequency_grid, point_response
+from .scalar import brentq, minimize_bounded
 
 __all__ = ["loop_response", "gain_crossings", "crossing_delay_margin", "exact_delay_margin"]
 
@@ -52,9 +53,7 @@ def loop_response(loop, omega: np.ndarray | None = None) -> dict[str, Any]:
     L = freqresp(loop, w, fast=True)[:, 0, 0]
     fin = np.isfinite(L)  # a grid point numerically on a pole carries no information
     w, L = w[fin], L[fin]
-
-    def one(t: float) -> complex:
-        return complex(freqresp(loop, [t])[0, 0, 0])
+    one = point_response(loop)  # L at one frequency, as freqresp(loop, [t]) gives it; each frequency once
 
     ends = []
     if not np.any(bf == 0.0):
@@ -111,8 +110,6 @@ def _extrema_near_level(
     """Local maxima of ``f`` at or below 0 and local minima at or above 0 (within ``EXTREMUM_BAND``) refined
     between their grid neighbours: ``(points, tangents)``, the refined extrema that cross 0 (as grid points to add,
     so that each side holds a sign change) and those that touch it to rounding (tangent crossovers)."""
-    from scipy.optimize import minimize_scalar  # lazy: `import l1sym` stays light
-
     if w.size < 3:
         return [], []
     a, b, c = vals[:-2], vals[1:-1], vals[2:]
@@ -124,13 +121,8 @@ def _extrema_near_level(
         sgn = 1.0 if peak[i - 1] else -1.0
         lo, hi = float(w[i - 1]), float(w[i + 1])
         with np.errstate(all="ignore"):
-            res = minimize_scalar(
-                lambda t, s=sgn: -s * f(t),
-                bounds=(lo, hi),
-                method="bounded",
-                options={"xatol": 1e-13 * max(hi, 1e-300)},
-            )
-        t, v = float(res.x), float(f(res.x))
+            x, _ = minimize_bounded(lambda t, s=sgn: -s * f(t), lo, hi, xatol=1e-13 * max(hi, 1e-300))
+        t, v = float(x), float(f(x))
         if not np.isfinite(v) or sgn * v < sgn * vals[i]:
             t, v = float(w[i]), float(vals[i])
         if sgn * v > noise:
@@ -194,12 +186,12 @@ def _nyquist_candidates(a: dict, b: dict, dt: float) -> list[tuple[float, int, i
     return out
 
 
-def _refine(delay_loop, channel: int, dt: float, a: dict, b: dict, k: int, n: int, theta0: float | None) -> float:
-    """The fraction in ``[a, b]`` where the crossing condition holds exactly (Brent's method), as a delay."""
-    from scipy.optimize import brentq
+def _refine(cross: Callable[[float], dict], dt: float, a: dict, b: dict, k: int, n: int, theta0: float | None) -> float:
+    """The fraction in ``[a, b]`` where the crossing condition holds exactly (Brent's method), as a delay;
+    ``cross(delta)`` is :func:`_crossovers` of that fraction."""
 
     def g(delta: float) -> float:
-        c = _crossovers(delay_loop, delta, channel, dt)
+        c = cross(delta)
         if theta0 is None:  # the Nyquist end
             return math.nan if c["nyquist"] is None else c["nyquist"] - (-1.0 if k == 0 else 1.0)
         if c["theta"].size == 0:
@@ -239,14 +231,23 @@ def crossing_delay_margin(delay_loop: Callable[[float, int], Any], channel: int,
         None when no delay destabilises the loop (``L_delta`` has no gain crossover for any fraction and the
         Nyquist end never reaches the critical point).
     """
-    grid = [_crossovers(delay_loop, d, channel, dt) for d in np.linspace(0.0, dt, DELAY_FRACTION_STEPS + 1)]
+    memo: dict[float, dict[str, Any]] = {}
+
+    def cross(delta: float) -> dict[str, Any]:
+        """:func:`_crossovers` of one fraction, each fraction once (the refinement starts from the grid's)."""
+        delta = float(delta)
+        if delta not in memo:
+            memo[delta] = _crossovers(delay_loop, delta, channel, dt)
+        return memo[delta]
+
+    grid = [cross(d) for d in np.linspace(0.0, dt, DELAY_FRACTION_STEPS + 1)]
     found: list[tuple[float, dict, dict, int, int, float | None]] = []
     stack = list(zip(grid[:-1], grid[1:], [0] * DELAY_FRACTION_STEPS))
     while stack:
         a, b, depth = stack.pop()
         pairs = _pair(a, b)
         if pairs is None and depth < DELAY_FRACTION_DEPTH:  # a crossover born or gone inside: split the step
-            mid = _crossovers(delay_loop, 0.5 * (a["delta"] + b["delta"]), channel, dt)
+            mid = cross(0.5 * (a["delta"] + b["delta"]))
             stack += [(a, mid, depth + 1), (mid, b, depth + 1)]
             continue
         if pairs is None:  # unresolved at the finest step: every branch of either end, conservatively
@@ -266,7 +267,7 @@ def crossing_delay_margin(delay_loop: Callable[[float, int], Any], channel: int,
     found.sort(key=lambda c: c[0])
     best = found[0][0]
     near = [c for c in found if c[0] <= best + dt / DELAY_FRACTION_STEPS]
-    taus = [_refine(delay_loop, channel, dt, a, b, k, n, th) for _, a, b, k, n, th in near]
+    taus = [_refine(cross, dt, a, b, k, n, th) for _, a, b, k, n, th in near]
     return float(min(taus)), ""
 
 
@@ -307,7 +308,6 @@ def exact_delay_margin(
     (tau or None, evidence)
         None when no delay up to the scan limit destabilises the loop (the limit is in ``evidence``).
     """
-    from scipy.optimize import brentq  # lazy: `import l1sym` stays light
 
     def rho(tau: float) -> float:
         A = np.asarray(delay_model(float(tau), channel))

@@ -27,6 +27,7 @@ from .constants import (
     STABLE_TOL,
 )
 from .results import DiskMargin
+from .scalar import brentq, minimize_bounded
 
 
 # -- the loop ------------------------------------------------------------------------------------------------------
@@ -54,6 +55,12 @@ class Loop:
     @property
     def m(self) -> int:
         return self.B.shape[1]
+
+    @cached_property
+    def boundary(self) -> tuple[list[tuple[float, float]], int, np.ndarray]:
+        """:func:`_boundary_groups` of this loop, once per loop (the grid and the boundary frequencies both read it)."""
+        groups, unstable, rest = _boundary_groups(self)
+        return tuple(groups), unstable, rest  # type: ignore[return-value]  # read-only: a tuple
 
     @cached_property
     def schur(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -436,6 +443,45 @@ def freqresp(loop: Loop, omega, *, fast: bool = False) -> np.ndarray:
     return out
 
 
+def point_response(loop: Loop) -> Callable[[float], complex]:
+    """``one(omega) -> L(omega)`` of a single-input loop at one frequency, each frequency computed once: the value
+    of ``complex(freqresp(loop, [omega])[0, 0, 0])`` to the last bit (the same LU solve per point, the same sums),
+    without the per-call set-up of :func:`freqresp` -- a root search evaluates ``L`` a thousand times per margin
+    (the exact delay margin's crossover searches)."""
+    loop = as_loop(loop)
+    if loop.m != 1 or loop.D.shape != (1, 1):
+        raise DimensionError(f"point_response needs a single-input loop; got {loop.m} inputs")
+    A3, B3, C, D, dt, n = loop.A[None], loop.B[None], loop.C, loop.D, loop.dt, loop.n
+    eye = np.eye(n)[None]
+    d = complex(D[0, 0])
+    memo: dict[float, complex] = {}
+
+    def one(omega: float) -> complex:
+        omega = float(omega)
+        v = memo.get(omega)
+        if v is not None:
+            return v
+        if n == 0 or (not dt and not math.isfinite(omega)):
+            v = d
+        else:
+            w = np.array([omega])
+            x = 1j * w if not dt else np.exp(1j * w * dt)
+            M = x[:, None, None] * eye - A3
+            with np.errstate(all="ignore"):
+                try:
+                    X = np.linalg.solve(M, B3)
+                except np.linalg.LinAlgError:  # exactly on a pole (as _lu_response: inf there)
+                    X = np.full((1, n, 1), np.inf, dtype=complex)
+            out = np.empty((1, 1, 1), dtype=complex)
+            out[:] = D
+            out += np.einsum("pi,kim->kpm", C, X)
+            v = complex(out[0, 0, 0])
+        memo[omega] = v
+        return v
+
+    return one
+
+
 def _lu_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``C (xI - A)^-1 B`` by one LU solve per point (batched, in blocks); a point exactly on a pole gives inf."""
     n = A.shape[0]
@@ -523,7 +569,7 @@ def _boundary_groups(loop: Loop) -> tuple[list[tuple[float, float]], int, np.nda
 def boundary_frequencies(loop: Loop) -> tuple[np.ndarray, int]:
     """Frequencies (rad/s, >= 0) of the open-loop poles on the stability boundary, and the number of open-loop
     poles strictly outside it (multiplicities counted)."""
-    groups, unstable, _ = _boundary_groups(as_loop(loop))
+    groups, unstable, _ = as_loop(loop).boundary
     return np.array([f for f, _ in groups], dtype=float), unstable
 
 
@@ -549,7 +595,7 @@ def frequency_grid(loop: Loop, *, per_decade: int = GRID_PER_DECADE) -> np.ndarr
     ``omega = inf`` of a continuous loop is not in the grid (see :func:`freqresp`)."""
     loop = as_loop(loop)
     dt = loop.dt
-    groups, _, poles = _boundary_groups(loop)  # a boundary group counts once, at its mean, not as its scatter
+    groups, _, poles = loop.boundary  # a boundary group counts once, at its mean, not as its scatter
     poles = np.concatenate([poles, [1j * f if not dt else np.exp(1j * f * dt) for f, _ in groups if f > 0]])
     try:
         cl = np.linalg.eigvals(loop.closed(1.0)) if loop.n else np.zeros(0)
@@ -615,8 +661,6 @@ def _sign_roots(
 ) -> list[float]:
     """Roots of ``f`` from its sign changes on ``w`` (values at noise level skipped), refined by Brent's method;
     never across a segment boundary."""
-    from scipy.optimize import brentq  # lazy: `import l1sym` stays light
-
     s = np.where(np.abs(vals) <= noise, 0, np.sign(vals))
     idx = np.flatnonzero(s != 0)
     out = []
@@ -656,8 +700,6 @@ def _refine_peak(
 ) -> tuple[float, float]:
     """Maximum of ``f`` over the grid (NaN and inf ignored) refined between the neighbouring grid points of the
     same segment; ``extra`` are exact (frequency, value) pairs (the ends) that compete as they are."""
-    from scipy.optimize import minimize_scalar  # lazy: `import l1sym` stays light
-
     good = np.isfinite(vals)
     best_w, best_v = math.nan, -math.inf
     if good.any():
@@ -670,11 +712,9 @@ def _refine_peak(
             if hi <= lo:
                 continue
             with np.errstate(over="ignore", invalid="ignore"):  # its steps near 1e300 rad/s overflow harmlessly
-                res = minimize_scalar(
-                    lambda t: -f(t), bounds=(lo, hi), method="bounded", options={"xatol": 1e-14 * max(hi, 1e-300)}
-                )
-            if np.isfinite(res.fun) and -res.fun > best_v:
-                best_w, best_v = float(res.x), float(-res.fun)
+                x, fun = minimize_bounded(lambda t: -f(t), lo, hi, xatol=1e-14 * max(hi, 1e-300))
+            if np.isfinite(fun) and -fun > best_v:
+                best_w, best_v = float(x), float(-fun)
     for we, ve in extra:  # an exact end wins a tie with a refined interior point next to it
         if np.isfinite(ve) and ve >= best_v * (1 - 1e-12):
             best_w, best_v = we, max(ve, best_v)

@@ -27,6 +27,7 @@ from .loop import (
     stability_measure,
 )
 from .results import ChannelMargins, GainCrossover, PhaseCrossover
+from .scalar import brentq
 
 #: ``delay_margin_method`` of each way the delay margin is made.
 DELAY_METHODS = {
@@ -168,8 +169,6 @@ def _gain_margins(loop: Loop, r: dict, n_unstable: int, notes: list[str]) -> _Ga
     """The upper and lower gain margins of a stable loop, decided by closed-loop eigenvalues between the
     candidate gains ``-1/Re L`` at the phase crossings (and the grid's ends); the gain ``-1/D`` at which the
     closed loop is ill-posed bounds the interval too."""
-    from scipy.optimize import brentq  # lazy: `import l1sym` stays light
-
     dt = loop.dt
     w, L, seg, one, L_end = r["w"], r["L"], r["seg"], r["one"], r["ends"]
     phase_x = _sign_roots(lambda t: one(t).imag, w, L.imag, seg, PHASE_NOISE * np.abs(L))
