@@ -42,15 +42,17 @@ from .scalar import brentq, minimize_bounded
 __all__ = ["loop_response", "gain_crossings", "crossing_delay_margin", "exact_delay_margin"]
 
 
-def loop_response(loop, omega: np.ndarray | None = None) -> dict[str, Any]:
+def loop_response(loop, omega: np.ndarray | None = None, *, schur: bool = False) -> dict[str, Any]:
     """``L`` of a single-input loop on its frequency grid: ``w``, ``L`` (finite points only), ``seg`` (segments
     between boundary poles), ``one`` (``L`` at one frequency), ``ends`` (``{omega: L}`` at 0 and pi/dt or inf,
-    unless a pole sits there) and ``bf`` (boundary-pole frequencies)."""
+    unless a pole sits there) and ``bf`` (boundary-pole frequencies).  ``schur``: the grid on the Schur form at
+    any size (:func:`~l1sym.analysis.allmargin.loop.freqresp`), for a search that reads the grid only to bracket
+    the crossovers it refines with ``one``."""
     loop = as_loop(loop)
     dt = loop.dt
     bf, _ = boundary_frequencies(loop)
     w = frequency_grid(loop) if omega is None else np.asarray(omega, dtype=float)
-    L = freqresp(loop, w, fast=True)[:, 0, 0]
+    L = freqresp(loop, w, fast=True, schur=schur)[:, 0, 0]
     fin = np.isfinite(L)  # a grid point numerically on a pole carries no information
     w, L = w[fin], L[fin]
     one = point_response(loop)  # L at one frequency, as freqresp(loop, [t]) gives it; each frequency once
@@ -136,7 +138,8 @@ def _extrema_near_level(
 def _crossovers(delay_loop: Callable, delta: float, channel: int, dt: float) -> dict[str, Any]:
     """Crossovers of ``L_delta`` inside (0, pi): ``theta`` (rad per sample) and ``phi = arg(-L)`` in [0, 2 pi);
     and ``L_delta(-1)`` (real) when no pole sits at the Nyquist frequency."""
-    r = loop_response(delay_loop(float(delta), channel))
+    # the grid only brackets the crossovers (each refined by Brent's method on the LU-solved L): on the Schur form
+    r = loop_response(delay_loop(float(delta), channel), schur=True)
     th = np.array([t * dt for t in gain_crossings(r) if 0.0 < t < math.pi / dt])
     phi = np.array([np.angle(-r["one"](t / dt)) % (2 * math.pi) for t in th])
     nyq = r["ends"].get(math.pi / dt)

@@ -398,13 +398,15 @@ def _points(loop: Loop, omega: np.ndarray) -> np.ndarray:
     return 1j * omega if loop.continuous else np.exp(1j * omega * loop.dt)
 
 
-def freqresp(loop: Loop, omega, *, fast: bool = False) -> np.ndarray:
+def freqresp(loop: Loop, omega, *, fast: bool = False, schur: bool = False) -> np.ndarray:
     """``L`` at each frequency ``omega`` (rad/s), shape (k, m, m), by backward-stable solves: an LU of ``xI - A``
     per point for small loops, a triangular solve on ``A``'s Schur form beyond :data:`SCHUR_MIN_STATES` states
     (one factorisation for all points: the LU route made a 150-state loop's margins take 3.8 GB and 28 s).
 
     ``fast`` uses one eigendecomposition of ``A`` instead when its eigenvectors are well conditioned (grids);
-    ``omega = inf`` of a continuous loop gives ``D``.
+    ``schur`` takes the Schur route at any size (a grid of more than :data:`SCHUR_MIN_POINTS` points whose values
+    only bracket roots refined point by point: one factorisation instead of an LU per point, 10x faster on a
+    9-state loop, equally backward stable); ``omega = inf`` of a continuous loop gives ``D``.
     """
     loop = as_loop(loop)
     omega = np.atleast_1d(np.asarray(omega, dtype=float))
@@ -423,7 +425,7 @@ def freqresp(loop: Loop, omega, *, fast: bool = False) -> np.ndarray:
                 R = 1.0 / (x[:, None] - w[None, :])
             out[fin] += np.einsum("pi,ki,im->kpm", CV, R, VB)
             return out
-    if loop.n <= SCHUR_MIN_STATES or x.size <= SCHUR_MIN_POINTS:
+    if (loop.n <= SCHUR_MIN_STATES and not schur) or x.size <= SCHUR_MIN_POINTS:
         # LU of (xI - A) for each point, in blocks of at most ~32 MB (and for the few points of a refinement,
         # where the Schur route's row-by-row sweep costs more than the solves)
         out[fin] += _lu_response(A, B, C, x)
@@ -663,23 +665,24 @@ def _sign_roots(
     never across a segment boundary."""
     s = np.where(np.abs(vals) <= noise, 0, np.sign(vals))
     idx = np.flatnonzero(s != 0)
+    left, right = idx[:-1], idx[1:]  # neighbours among the values above noise
+    change = (s[left] * s[right] < 0) & (seg[left] == seg[right])
     out = []
-    for a, b in zip(idx[:-1], idx[1:]):
-        if s[a] * s[b] < 0 and seg[a] == seg[b]:
-            lo, hi = float(w[a]), float(w[b])
-            fa, fb = f(lo), f(hi)
-            if not (np.isfinite(fa) and np.isfinite(fb)) or fa * fb > 0:
-                continue
-            if fa == 0:
-                out.append(lo)
-                continue
-            if fb == 0:
-                out.append(hi)
-                continue
-            try:
-                out.append(float(brentq(f, lo, hi, xtol=1e-300, rtol=4 * np.finfo(float).eps, maxiter=200)))
-            except ValueError:  # L not finite inside the bracket (numerically on a pole): no root to report
-                continue
+    for a, b in zip(left[change].tolist(), right[change].tolist()):
+        lo, hi = float(w[a]), float(w[b])
+        fa, fb = f(lo), f(hi)
+        if not (np.isfinite(fa) and np.isfinite(fb)) or fa * fb > 0:
+            continue
+        if fa == 0:
+            out.append(lo)
+            continue
+        if fb == 0:
+            out.append(hi)
+            continue
+        try:
+            out.append(float(brentq(f, lo, hi, xtol=1e-300, rtol=4 * np.finfo(float).eps, maxiter=200)))
+        except ValueError:  # L not finite inside the bracket (numerically on a pole): no root to report
+            continue
     return _dedupe(out)
 
 
