@@ -1256,3 +1256,37 @@ def test_point_response_is_freqresps_value_to_the_last_bit():
     assert point_response(static)(1.0) == 0.5
     with pytest.raises(DimensionError, match="single-input"):
         point_response(as_loop((np.eye(2) * -1, np.eye(2), np.eye(2), np.zeros((2, 2)), 0.0)))
+
+
+def _pole_groups_one_by_one(p):
+    """The grouping written as one comparison at a time (the engine's form before it was vectorised)."""
+    from l1sym.analysis.allmargin.constants import POLE_GROUP_TOL
+
+    groups, sums = [], []
+    for v in p:
+        for i, g in enumerate(groups):
+            c = sums[i] / len(g)
+            if abs(v - c) <= POLE_GROUP_TOL * max(1.0, abs(c)):
+                g.append(v)
+                sums[i] += v
+                break
+        else:
+            groups.append([v])
+            sums.append(v)
+    return [(complex(np.mean(g)), len(g)) for g in groups]
+
+
+def test_pole_groups_are_the_one_by_one_grouping():
+    """The vectorised pole grouping gives the groups, means and multiplicities of the one-comparison-at-a-time
+    loop, bit for bit: distinct poles, multiple poles with rounding scatter, a delay line's poles at 0."""
+    from l1sym.analysis.allmargin.loop import _pole_groups
+
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        n = int(rng.integers(1, 60))
+        base = rng.normal(size=n) + 1j * rng.normal(size=n) * (trial % 2)
+        k = int(rng.integers(0, n))
+        base[:k] = base[0] + rng.normal(scale=10.0 ** rng.uniform(-9, -3), size=k) * (1 + 1j)  # a cluster
+        p = np.concatenate([base, np.zeros(int(rng.integers(0, 5))), np.conj(base[: n // 3])])
+        rng.shuffle(p)
+        assert _pole_groups(p) == _pole_groups_one_by_one(p)

@@ -507,19 +507,28 @@ def _lu_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, x: np.ndarray) -> 
 
 
 def _pole_groups(p: np.ndarray) -> list[tuple[complex, int]]:
-    """Eigenvalues grouped as multiple poles (POLE_GROUP_TOL): (mean, multiplicity)."""
+    """Eigenvalues grouped as multiple poles (POLE_GROUP_TOL): (mean, multiplicity).
+
+    Each eigenvalue joins the first group whose running mean is within the tolerance, else starts one; the
+    distances to every group's mean are one array operation per eigenvalue (a 100-state loop's 100 eigenvalues
+    were 5,000 Python comparisons per grid, 76 grids per exact delay margin)."""
     groups: list[list[complex]] = []
     sums: list[complex] = []  # each group's running sum: its mean without re-averaging the members per test
+    means = np.empty(len(p), dtype=complex)  # sums[i] / len(groups[i])
+    reach = np.empty(len(p))  # POLE_GROUP_TOL max(1, |mean|)
     for v in p:
-        for i, g in enumerate(groups):
-            c = sums[i] / len(g)
-            if abs(v - c) <= POLE_GROUP_TOL * max(1.0, abs(c)):
-                g.append(v)
-                sums[i] += v
-                break
+        k = len(groups)
+        near = np.flatnonzero(np.abs(v - means[:k]) <= reach[:k]) if k else ()
+        if len(near):
+            i = int(near[0])
+            groups[i].append(v)
+            sums[i] += v
         else:
+            i = k
             groups.append([v])
             sums.append(v)
+        c = sums[i] / len(groups[i])
+        means[i], reach[i] = c, POLE_GROUP_TOL * max(1.0, abs(c))
     return [(complex(np.mean(g)), len(g)) for g in groups]
 
 
