@@ -59,8 +59,6 @@ __all__ = [
     "frozen_in_time",
     "loop_jumps",
     "DISCRETE_BREAKS",
-    "analysis_record",
-    "inside_schedule",
 ]
 
 #: Where a discrete loop can be broken, and what is injected there.
@@ -912,27 +910,3 @@ def law_loops(config: Config, design: ScheduledDesign, plant: TruePlant, laws, a
             continue
         point = operating_point(controller, plant, at)
         yield LawLoop(law, controller, point, linearize(controller, plant, point))
-
-
-def analysis_record(plant, at: AnalysisPoint) -> dict[str, Any]:
-    """The ``analysis`` entry of check and margins: what was analysed and where it was linearised (``given``:
-    a state asked for, ``trim``: a nonlinear plant's, ``equilibrium``: the one found)."""
-    how = "given" if at.x is not None else ("trim" if plant.nonlinear is not None else "equilibrium")
-    return {
-        "nominal": at.nominal,
-        "operating_point_t": at.t,
-        "state_given": at.x is not None,
-        "operating_point": how,
-    }
-
-
-def inside_schedule(at: float | None, design: ScheduledDesign) -> float:
-    """``at`` as a value of the scheduled design's variable, inside its range."""
-    assert design.p_range is not None  # a scheduled design has its range
-    lo, hi = design.p_range
-    if not (isinstance(at, (int, float)) and np.isfinite(at) and lo <= at <= hi):
-        raise ConfigError(
-            f"at must be a value of {design.variable} in the design's range [{lo:g}, {hi:g}]; got {at!r}",
-            parameter="at",
-        )
-    return float(at)

@@ -7,17 +7,15 @@ import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..codegen.sil import SILStep
 from ..config import Config, default_config, load_config
 from ..errors import ConfigError
 from ..io.files import Outputs  # orjson loaded with the command's module, under the start-up signal handlers
+from ..io.plots import plot_format
 from ..threads import single_blas
-
-if TYPE_CHECKING:
-    from ..codegen.sil import SILStep
 
 __all__ = ["session", "say", "load_case", "operating_point", "sil_step", "plot_target"]
 
@@ -54,8 +52,6 @@ def operating_point(args) -> dict:
 def sil_step(args) -> SILStep | None:
     """The generated C to step (``--sil``, in ``--real``), or None; ``--real`` alone is refused."""
     if args.sil:
-        from ..codegen.sil import SILStep  # here: the C build's modules only for a command given --sil
-
         return SILStep(args.real or "double")
     if args.real is not None:
         raise ConfigError("--real is the floating type of the --sil build: give --sil with it")
@@ -65,7 +61,5 @@ def sil_step(args) -> SILStep | None:
 def plot_target(path):
     """``--plot``, its format checked by its name before any work (``x.jpg`` is refused, ``x.svg`` is SVG)."""
     if path is not None:
-        from ..io.plots import plot_format  # here: the plotting module only for a command given --plot
-
         plot_format(path, "--plot")
     return path

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import warnings
 
+from ..analysis.linearize import linearize_config
 from ..analysis.margins import margins_config
 from ..errors import EXIT_OK, ConfigError, VerificationFailed
+from ..io.plots import plot_loops, plot_schedule
 from ..io.text import format_margins
 from .common import load_case, operating_point, plot_target, say, session
 
@@ -31,9 +33,6 @@ def handle(args, out) -> int:
     report = margins_config(config, laws, verify=args.verify, loop_break=at, **point).to_dict()
     channels = _plot_channels(report, args.channel, at) if args.plot else None
     if args.plot:
-        from ..analysis.linearize import linearize_config  # here: the plot's loops (Matplotlib's module too)
-        from ..io.plots import plot_loops, plot_schedule
-
         if "schedule" in report:
             plot_schedule(None, report, args.plot, title=f"{config.name}: margins along the schedule", outputs=out)
         else:
