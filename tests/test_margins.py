@@ -421,3 +421,22 @@ def test_a_check_prints_its_two_spectral_radii_apart():
     assert radius_pair(0.999999999999, 1.0) == "0.999999999999 / 1.000000000000"
     inside, outside = radius_pair(1 - 1e-16, 1 + 2e-16).split(" / ")  # apart from 1 by less than 15 decimals show
     assert len(inside.split(".")[1]) == 15 and len(outside.split(".")[1]) == 15
+
+
+def test_margins_of_a_single_input_case_import_no_scipy_optimize():
+    """The seed's margins, exact delay margins included, are computed without importing scipy.optimize (0.15-0.3 s
+    of a command's start-up): the engine's Brent searches are SciPy's, transcribed
+    (:mod:`l1sym.analysis.allmargin.scalar`, compared bit for bit in tests/test_allmargin.py).  A fresh process."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, l1sym\n"
+        "from l1sym.analysis.margins import margins_config\n"
+        "e = margins_config(l1sym.default_config(), ['original', 'dcgain']).laws['dcgain']\n"
+        "print(e.delay_margin_method.startswith('exact input delay'), e.delay_margin_s > 0,\n"
+        "      sorted(m for m in sys.modules if m.startswith('scipy.optimize')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "True", "[]"], out.stdout
