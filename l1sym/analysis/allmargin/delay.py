@@ -123,7 +123,7 @@ def _extrema_near_level(
         sgn = 1.0 if peak[i - 1] else -1.0
         lo, hi = float(w[i - 1]), float(w[i + 1])
         with np.errstate(all="ignore"):
-            x, _ = minimize_bounded(lambda t, s=sgn: -s * f(t), lo, hi, xatol=1e-13 * max(hi, 1e-300))
+            x, _ = minimize_bounded(_signed(f, -sgn), lo, hi, xatol=1e-13 * max(hi, 1e-300))
         t, v = float(x), float(f(x))
         if not np.isfinite(v) or sgn * v < sgn * vals[i]:
             t, v = float(w[i]), float(vals[i])
@@ -362,3 +362,12 @@ def _crossing_trials(crossovers: Sequence[tuple[float, float]], limit: float, st
     t = t[(t > 0) & (t <= limit)]
     close = np.flatnonzero(np.diff(t) < step)
     return np.concatenate([t[close], t[close + 1], 0.5 * (t[close] + t[close + 1])])
+
+
+def _signed(f, s: float):
+    """``t -> s f(t)``."""
+
+    def g(t: float) -> float:
+        return s * f(t)
+
+    return g

@@ -518,7 +518,7 @@ def _pole_groups(p: np.ndarray) -> list[tuple[complex, int]]:
     reach = np.empty(len(p))  # POLE_GROUP_TOL max(1, |mean|)
     for v in p:
         k = len(groups)
-        near = np.flatnonzero(np.abs(v - means[:k]) <= reach[:k]) if k else ()
+        near = np.flatnonzero(np.abs(v - means[:k]) <= reach[:k]) if k else np.empty(0, dtype=np.intp)
         if len(near):
             i = int(near[0])
             groups[i].append(v)
