@@ -22,8 +22,10 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
-__all__ = ["guard", "release", "console_script", "WORKER_ENV"]
+__all__ = ["guard", "release", "console_script", "signals_held", "WORKER_ENV"]
 
 #: Set by l1sym's process pool, for the workers it spawns, to its own pid: such a worker ignores SIGINT.
 WORKER_ENV = "L1SYM_POOL_PARENT"
@@ -91,3 +93,42 @@ def release() -> None:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     if signal.getsignal(signal.SIGTERM) is _leave:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+@contextmanager
+def signals_held(blocked: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """SIGINT and SIGTERM held back for a few lines that must run together or not at all, then delivered on the
+    way out (their handlers run after the block, where the block's caller is).
+
+    Two holds, because a mask alone does not hold a Python handler: a signal sent to the process goes to any
+    thread that does not block it (OpenBLAS's threads, tqdm's monitor: three threads in a sweep, none blocking),
+    and Python runs its handler in the main thread whatever that thread's mask -- a KeyboardInterrupt raised in
+    the middle of ``multiprocessing.Pool()`` under a blocked mask, found by the sweep's signal tests.  So in the
+    main thread the two handlers are swapped for one that notes the signal (a handler set to SIG_IGN keeps it),
+    and ``blocked`` is blocked in the calling thread's mask, which the processes it starts inherit (fork and exec
+    keep it).  On the way out the handlers and the mask come back first, then each signal noted is raised again,
+    once.  A signal whose C-level handler ran but whose Python handler had not yet run meanwhile reaches the
+    restored handler by itself."""
+    noted: list[int] = []
+    swapped: dict[int, signal._HANDLER] = {}  # (not evaluated: typing is not imported at start-up)
+    if threading.current_thread() is threading.main_thread():
+
+        def note(signum, frame) -> None:  # noqa: ARG001
+            if signum not in noted:
+                noted.append(signum)
+
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous = signal.getsignal(signum)
+            if previous is not None and previous != signal.SIG_IGN:
+                swapped[signum] = previous
+                signal.signal(signum, note)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, set(blocked)) if hasattr(signal, "pthread_sigmask") else None
+    try:
+        yield
+    finally:
+        for held, handler in swapped.items():
+            signal.signal(held, handler)
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for came in noted:
+            signal.raise_signal(came)

@@ -114,6 +114,156 @@ def test_signal_during_a_sweep_leaves_no_worker_and_no_file(tmp_path, sig, code,
     assert list((tmp_path / "tmp").iterdir()) == []
 
 
+def _console_script(tmp_path, text: str) -> Path:
+    """An instrumented copy of the console script: ``text`` (run first, in the command and in each pool worker,
+    which re-runs the script as ``__mp_main__``), then the command line."""
+    script = tmp_path / "l1sym"  # the name l1sym._startup recognises the console script by
+    script.write_text(text + "from l1sym.cli import main\nif __name__ == '__main__':\n    sys.exit(main())\n")
+    return script
+
+
+def _run_watched(tmp_path, script: Path, *args, timeout: float = 60.0):
+    """Run ``script`` in a session of its own, noting its descendants while it runs; (return code, stderr, the
+    descendants seen).  A run that does not end within ``timeout`` is killed, with its group, and fails."""
+    root = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "PYTHONPATH": str(root), "TMPDIR": str(tmp_path / "tmp")}
+    (tmp_path / "tmp").mkdir(exist_ok=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), *args],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    parent, seen = psutil.Process(proc.pid), {}
+    end = time.time() + timeout
+    try:
+        while proc.poll() is None and time.time() < end:
+            try:
+                seen.update((p.pid, p) for p in parent.children(recursive=True))
+            except psutil.Error:
+                pass
+            time.sleep(0.05)
+        if proc.poll() is None:
+            pytest.fail(f"still running {timeout:g} s after it was started: {script.name} {' '.join(args)}")
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    return proc.returncode, err, list(seen.values())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_while_the_pool_hands_out_a_task_stops_the_sweep(tmp_path, sig, code):
+    """The intermittent hang of issue 26: a Ctrl-C to a sweep that never exited.  The pool's task handler had
+    taken a task before the stop and wrote it after ``terminate()`` had drained the task pipe (CPython stops
+    draining when the pipe is empty), into a pipe that no process read any more, and ``terminate()`` joined it
+    for ever.  Deterministic: the task handler's first write (a sweep's task is ~0.5 MB) sends the signal, waits
+    until the pool is told to stop and a moment more, then writes; the worker starts late (3 s), as on a loaded
+    machine, so that no worker reads the pipe meanwhile."""
+    (tmp_path / "spec.toml").write_text(SPEC)
+    script = _console_script(
+        tmp_path,
+        "import os, signal, sys, threading, time\n"
+        "from multiprocessing import connection\n"
+        "if __name__ == '__mp_main__':\n"
+        "    time.sleep(3)\n"
+        "send = connection.Connection.send\n"
+        "armed = [True]\n"
+        "def send_late(self, obj):\n"
+        "    if armed[0] and isinstance(obj, tuple) and len(obj) == 5 and threading.current_thread() is not "
+        "threading.main_thread():\n"
+        "        armed[0] = False\n"
+        f"        os.kill(os.getpid(), {int(sig)})\n"
+        "        me, end = threading.current_thread(), time.time() + 10\n"
+        "        while getattr(me, '_state', 0) == 0 and time.time() < end:\n"
+        "            time.sleep(0.01)\n"
+        "        time.sleep(0.5)\n"
+        "        print('handed out', file=sys.stderr)\n"
+        "    return send(self, obj)\n"
+        "connection.Connection.send = send_late\n",
+    )
+    rc, err, seen = _run_watched(
+        tmp_path, script, "sweep", "--spec", "spec.toml", "--workers", "2", "--json", "s.json", "--quiet"
+    )
+    assert "handed out" in err, f"the pool's first task was not the one held (rc {rc}): {err}"
+    assert rc == code, err
+    assert "Traceback" not in err
+    gone, alive = psutil.wait_procs(seen, timeout=10)
+    assert not alive, f"orphan workers: {alive}"
+    assert not (tmp_path / "s.json").exists()
+    assert _leftovers(tmp_path) == [] and list((tmp_path / "tmp").iterdir()) == []
+
+
+@pytest.mark.slow
+def test_a_ctrl_c_while_a_worker_starts_its_interpreter_is_one_line(tmp_path):
+    """A Ctrl-C to the group before a starting worker has imported l1sym (its interpreter's site, the editable
+    install's finder, multiprocessing's spawn): the worker must have SIGINT blocked from its exec, the parent's
+    mask while it spawned.  The pool's first lock started multiprocessing's resource tracker inside ``Pool()``,
+    and its start unblocks SIGINT in the calling thread: the workers were spawned with it unblocked and printed
+    their traceback (5 of 22 stress runs interrupted in the first 0.2 s).  Deterministic: the first worker sends
+    the Ctrl-C to the group itself, from the script it re-runs before importing l1sym."""
+    (tmp_path / "spec.toml").write_text(SPEC)
+    script = _console_script(
+        tmp_path,
+        "import os, signal, sys\n"
+        "if __name__ == '__mp_main__' and 'l1sym' not in sys.modules and not os.path.exists('sent'):\n"
+        "    open('sent', 'w').close()\n"
+        "    os.killpg(os.getpgid(0), signal.SIGINT)\n",
+    )
+    rc, err, seen = _run_watched(
+        tmp_path, script, "sweep", "--spec", "spec.toml", "--workers", "2", "--json", "s.json", "--quiet"
+    )
+    assert (tmp_path / "sent").exists(), f"no worker started (rc {rc}): {err}"
+    assert rc == 130, err
+    assert err.splitlines() == ["l1sym sweep: interrupted; nothing written"]
+    gone, alive = psutil.wait_procs(seen, timeout=10)
+    assert not alive, f"orphan workers: {alive}"
+    assert not (tmp_path / "s.json").exists()
+    assert _leftovers(tmp_path) == [] and list((tmp_path / "tmp").iterdir()) == []
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signals_held_holds_a_signal_that_another_thread_receives(sig):
+    """l1sym._startup.signals_held (the Outputs' temporaries, the pool's start): a signal sent to the process
+    while the main thread blocks it goes to another thread (OpenBLAS's, tqdm's monitor), and Python runs the
+    handler in the main thread anyway -- a mask alone raised the KeyboardInterrupt inside the block.  Held, it is
+    raised on the way out, once.  In a process of its own (the signal is real)."""
+    code = (
+        "import os, signal, sys, threading, time\n"
+        "from l1sym._startup import signals_held\n"
+        "class Stop(BaseException): pass\n"
+        "def stop(signum, frame): raise Stop()\n"
+        "signal.signal(signal.SIGTERM, stop)\n"
+        "done = threading.Event()\n"
+        "other = threading.Thread(target=done.wait)\n"
+        "other.start()  # a thread that does not block the signal\n"
+        "steps = []\n"
+        "try:\n"
+        "    with signals_held():\n"
+        f"        os.kill(os.getpid(), {int(sig)})\n"
+        "        for _ in range(50):\n"
+        "            time.sleep(0.002)\n"
+        "        steps.append('block')\n"
+        "    steps.append('after')\n"
+        "except (KeyboardInterrupt, Stop) as exc:\n"
+        "    steps.append(type(exc).__name__)\n"
+        "for _ in range(50):\n"
+        "    time.sleep(0.002)  # a second delivery would be raised here\n"
+        "done.set()\n"
+        "print(steps)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    raised = "KeyboardInterrupt" if sig == signal.SIGINT else "Stop"
+    assert out.stdout.strip() == str(["block", raised])
+
+
 @pytest.mark.slow
 def test_workers_die_with_a_killed_parent(tmp_path):
     """SIGKILL gives the parent no chance to clean up: the workers go anyway (PR_SET_PDEATHSIG)."""

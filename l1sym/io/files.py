@@ -34,6 +34,7 @@ import numpy as np
 # at start-up the console script's signal handlers leave without raising (l1sym._startup)
 import orjson
 
+from .._startup import signals_held
 from ..errors import OutputError
 
 __all__ = [
@@ -248,7 +249,7 @@ class Outputs:
         if key not in self._targets:
             self.add(path, "output")
         real = self._targets[key]
-        with _signals_held():  # made and registered at once: an interrupt between the two left the file behind
+        with signals_held():  # made and registered at once: an interrupt between the two left the file behind
             fd, name = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name}.", suffix=TEMP_SUFFIX)
             tmp = Path(name)
             self._temps[real] = tmp
@@ -379,23 +380,6 @@ def _restore(done: list[tuple[str, Path]], backups: dict[Path, Path | None]) -> 
             except OSError:
                 pass
     return ", ".join(lost)
-
-
-@contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back (blocked, then delivered on the way out) in the main thread: a few lines that
-    must run together or not at all under the command line's interrupt handlers."""
-    import signal
-    import threading
-
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def jsonable(data: Any) -> Any:

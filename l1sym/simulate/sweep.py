@@ -33,11 +33,12 @@ import time
 import warnings
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
+from multiprocessing import resource_tracker
 from typing import Any
 
 import numpy as np
 
-from .._startup import WORKER_ENV
+from .._startup import WORKER_ENV, signals_held
 from ..choices import EXECUTORS
 from ..config import Config, require_config
 from ..config.entries import PREFIX, check_entries, is_entry
@@ -92,6 +93,10 @@ VARY = ("f1", "f2", "input_gain", "A_m")
 #: its first task, so less work than this would finish before the workers could help (measured:
 #: reports/performance.md).
 WORKERS_PAY_S = 1.0
+#: How long a stopping pool waits for the lock on its task pipe (seconds): a living worker holds it for one read of
+#: a task (~0.5 MB, milliseconds) or until the stop's sentinel reaches it; only a worker killed while holding it
+#: keeps it longer, for ever.
+POOL_LOCK_S = 5.0
 
 
 @dataclass
@@ -712,6 +717,40 @@ def _execute(
     return results, ran
 
 
+_POOL: list[type] = []
+
+
+def _pool_class() -> type:
+    """``multiprocessing.Pool`` whose ``terminate()`` cannot wait for ever on its own task handler (made at the
+    first sweep with workers: ``multiprocessing.pool`` is not imported with l1sym).
+
+    ``terminate()`` sets the pool's threads to stop, then drains the task pipe so that the task handler, which
+    may be blocked writing a task (a sweep's task is ~0.5 MB pickled, the pipe holds 64 KiB), gets to see the
+    stop and leave; it joins the task handler after the workers are stopped.  CPython's drain
+    (``Pool._help_stuff_finish``, 3.8 to 3.13) stops at the first moment the pipe is empty: a task handler that
+    had taken the next task before the stop and was pickling it then wrote it into a pipe that no process read
+    any more, and ``terminate()`` joined it for ever -- the hang of a Ctrl-C to a sweep (py-spy: the main thread
+    in ``Pool._terminate_pool``'s ``task_handler.join()``, the task handler in ``Connection._send``; reproduced
+    at will by holding the task handler's first write until the stop, tests/test_signals.py).  This drain goes
+    on until the task handler has left.  The pipe's read lock is taken first as CPython does (no worker takes a
+    task meanwhile), with a deadline: a worker killed while it held it (killed by the out-of-memory killer,
+    say) never gives it back, and the workers are stopped anyway.
+    """
+    if not _POOL:
+        import multiprocessing.pool
+
+        class Pool(multiprocessing.pool.Pool):
+            @staticmethod
+            def _help_stuff_finish(inqueue, task_handler, size):  # noqa: ARG004
+                inqueue._rlock.acquire(timeout=POOL_LOCK_S)
+                while task_handler.is_alive():
+                    if inqueue._reader.poll(0.05):
+                        inqueue._reader.recv_bytes()
+
+        _POOL.append(Pool)
+    return _POOL[0]
+
+
 def _process_pool(pending: list[dict[str, Any]], children: int, here, results: list[Any], bar, fn=run_task) -> None:
     """Run ``pending`` on ``children`` spawned processes and this one: the children take tasks from the front of
     the queue (two each in flight), this process from the back, until none is left.
@@ -723,28 +762,31 @@ def _process_pool(pending: list[dict[str, Any]], children: int, here, results: l
     error.
     """
     # the workers are spawned with SIGINT blocked: they inherit the mask (fork and exec keep it), so a Ctrl-C to
-    # the group reaches the parent only, even a worker still importing; the parent holds a Ctrl-C meanwhile and
-    # raises it once the mask is restored (ignoring SIGINT instead lost a Ctrl-C during the seconds of a spawn).  The
-    # mask is the calling thread's: from another thread a Ctrl-C goes to the main thread meanwhile, and the workers
-    # still start with it blocked
-    held = None
-    if hasattr(signal, "pthread_sigmask"):
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    # the group reaches the parent only, even a worker still starting its interpreter; the parent holds a Ctrl-C
+    # or SIGTERM meanwhile and raises it once the pool is made (signals_held: its handlers swapped, since a mask does
+    # not hold a signal that another thread receives).  SIGTERM is not blocked: it is how terminate() stops a
+    # worker.  multiprocessing's resource tracker is started first: its start unblocks SIGINT and SIGTERM in the
+    # calling thread, and started by the pool's first lock (inside Pool()) it undid the mask before the workers
+    # were spawned -- a Ctrl-C then printed the traceback of a worker importing site or the editable finder
+    # (5 of 22 stress runs interrupted in the first 0.2 s)
+    if os.name == "posix":
+        resource_tracker.ensure_running()
     # and with l1sym._startup.WORKER_ENV naming this process: a worker ignores SIGINT from its first import of l1sym
     # on (the spawn imports l1sym.cli and the task's modules before the initializer runs)
     pool = None
     marked = os.environ.get(WORKER_ENV)
     try:
-        try:
-            os.environ[WORKER_ENV] = str(os.getpid())
-            pool = mp.get_context("spawn").Pool(children, initializer=_worker_start, initargs=(os.getpid(),))
-        finally:
-            if marked is None:
-                os.environ.pop(WORKER_ENV, None)
-            else:
-                os.environ[WORKER_ENV] = marked
-            if held is not None:
-                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        with signals_held(blocked=(signal.SIGINT,)):
+            try:
+                os.environ[WORKER_ENV] = str(os.getpid())
+                pool = _pool_class()(
+                    children, initializer=_worker_start, initargs=(os.getpid(),), context=mp.get_context("spawn")
+                )
+            finally:
+                if marked is None:
+                    os.environ.pop(WORKER_ENV, None)
+                else:
+                    os.environ[WORKER_ENV] = marked
         queue = collections.deque(pending)
         flying: dict[int, Any] = {}
         pids = {p.pid for p in getattr(pool, "_pool", [])}
