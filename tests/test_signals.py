@@ -228,6 +228,38 @@ def test_a_ctrl_c_while_a_worker_starts_its_interpreter_is_one_line(tmp_path):
     assert _leftovers(tmp_path) == [] and list((tmp_path / "tmp").iterdir()) == []
 
 
+@pytest.mark.slow
+def test_a_worker_stopped_while_it_loads_its_kernel_leaves_no_temporary(tmp_path):
+    """A worker loads its task's compiled kernel through a symbolic link in a temporary folder of ``$TMPDIR``
+    (l1sym.simulate.cache._loadable); the pool's SIGTERM arriving then left the folder behind (1 of 62 stressed
+    interrupts).  Deterministic: the worker, as it makes the link, sends the Ctrl-C to its parent and waits in the
+    folder's block long enough for the parent to stop the pool."""
+    (tmp_path / "spec.toml").write_text(SPEC)
+    script = _console_script(
+        tmp_path,
+        "import os, signal, sys, time\n"
+        "if __name__ == '__mp_main__':\n"
+        "    symlink = os.symlink\n"
+        "    def symlink_then_interrupt(src, dst, *args, **kwargs):\n"
+        "        symlink(src, dst, *args, **kwargs)\n"
+        "        if str(src).startswith('/proc/self/fd/') and not os.path.exists('sent'):\n"
+        "            open('sent', 'w').close()\n"
+        "            os.kill(os.getppid(), signal.SIGINT)\n"
+        "            time.sleep(2)\n"
+        "    os.symlink = symlink_then_interrupt\n",
+    )
+    rc, err, seen = _run_watched(
+        tmp_path, script, "sweep", "--spec", "spec.toml", "--workers", "2", "--json", "s.json", "--quiet"
+    )
+    assert (tmp_path / "sent").exists(), f"no worker loaded a kernel (rc {rc}): {err}"
+    assert rc == 130, err
+    assert err.splitlines() == ["l1sym sweep: interrupted; nothing written"]
+    gone, alive = psutil.wait_procs(seen, timeout=10)
+    assert not alive, f"orphan workers: {alive}"
+    assert list((tmp_path / "tmp").iterdir()) == []
+    assert not (tmp_path / "s.json").exists() and _leftovers(tmp_path) == []
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signals_held_holds_a_signal_that_another_thread_receives(sig):
     """l1sym._startup.signals_held (the Outputs' temporaries, the pool's start): a signal sent to the process

@@ -292,22 +292,27 @@ class _NoBar:
 def test_a_ctrl_c_while_the_worker_pool_starts_is_raised_not_lost(monkeypatch):
     """SIGINT arriving while the spawned pool starts (seconds on a loaded machine) stops the sweep: the parent holds
     it over the spawn and raises it after; with SIGINT ignored meanwhile, the sweep ran on to its end."""
-    import multiprocessing.context
+    import multiprocessing.pool
     import os
     import signal
 
     from l1sym.simulate.sweep import _process_pool
 
-    start = multiprocessing.context.BaseContext.Pool
+    start = multiprocessing.pool.Pool.__init__
+    made = []
 
     def pool_interrupted_while_starting(self, *args, **kwargs):
         os.kill(os.getpid(), signal.SIGINT)
-        return start(self, *args, **kwargs)
+        start(self, *args, **kwargs)
+        made.append(self)
 
-    monkeypatch.setattr(multiprocessing.context.BaseContext, "Pool", pool_interrupted_while_starting)
+    monkeypatch.setattr(multiprocessing.pool.Pool, "__init__", pool_interrupted_while_starting)
     with pytest.raises(KeyboardInterrupt):
         _process_pool([{"index": 0}, {"index": 1}], 1, lambda task: None, [None, None], _NoBar(), fn=dict)
+    assert made, "the interrupt was raised before the pool was made"  # held over Pool(), not raised inside it
+    assert all(p._state == "TERMINATE" for p in made)  # then the pool stopped
     assert signal.pthread_sigmask(signal.SIG_BLOCK, set()) == set()  # the parent's mask restored
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # and its handler
 
 
 def test_kernel_metrics_equal_the_metrics_of_the_loop_functions_rows(seed):

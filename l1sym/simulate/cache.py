@@ -57,6 +57,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .._startup import signals_held
 from ..errors import CompileCacheWarning, CompileError
 from ..subproc import run as run_tool
 
@@ -260,11 +261,15 @@ def _private_copy(stem: str, data: bytes) -> int | Path:
 @contextmanager
 def _loadable(stem: str, copy: int | Path) -> Iterator[Path]:
     """A path for ``dlopen`` to the private copy, valid inside the block: for a memfd a symbolic link
-    ``<stem>.so`` (CasADi wants the suffix) to ``/proc/self/fd/<fd>`` in a private ``0700`` temporary folder."""
+    ``<stem>.so`` (CasADi wants the suffix) to ``/proc/self/fd/<fd>`` in a private ``0700`` temporary folder.
+
+    The folder is made, used and removed with SIGINT and SIGTERM held (:func:`l1sym._startup.signals_held`; the
+    block is one ``dlopen``): a sweep's worker stopped by its pool's SIGTERM while it loaded its task's kernel
+    left the folder in ``$TMPDIR`` (1 of 62 stressed interrupts)."""
     if isinstance(copy, Path):
         yield copy
         return
-    with tempfile.TemporaryDirectory(prefix="l1sym-load-") as tmp:
+    with signals_held(), tempfile.TemporaryDirectory(prefix="l1sym-load-") as tmp:
         link = Path(tmp) / f"{stem}.so"
         os.symlink(f"/proc/self/fd/{copy}", link)
         yield link
