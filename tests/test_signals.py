@@ -206,8 +206,8 @@ def test_a_ctrl_c_while_a_worker_starts_its_interpreter_is_one_line(tmp_path):
     install's finder, multiprocessing's spawn): the worker must have SIGINT blocked from its exec, the parent's
     mask while it spawned.  The pool's first lock started multiprocessing's resource tracker inside ``Pool()``,
     and its start unblocks SIGINT in the calling thread: the workers were spawned with it unblocked and printed
-    their traceback (5 of 22 stress runs interrupted in the first 0.2 s).  Deterministic: the first worker sends
-    the Ctrl-C to the group itself, from the script it re-runs before importing l1sym."""
+    their traceback (25 of 47 stressed Ctrl-Cs in the first 0.2 s after the workers appeared).  Deterministic:
+    the first worker sends the Ctrl-C to the group itself, from the script it re-runs before importing l1sym."""
     (tmp_path / "spec.toml").write_text(SPEC)
     script = _console_script(
         tmp_path,
@@ -231,7 +231,7 @@ def test_a_ctrl_c_while_a_worker_starts_its_interpreter_is_one_line(tmp_path):
 @pytest.mark.slow
 def test_a_worker_stopped_while_it_loads_its_kernel_leaves_no_temporary(tmp_path):
     """A worker loads its task's compiled kernel through a symbolic link in a temporary folder of ``$TMPDIR``
-    (l1sym.simulate.cache._loadable); the pool's SIGTERM arriving then left the folder behind (1 of 62 stressed
+    (l1sym.simulate.cache._loadable); the pool's SIGTERM arriving then left the folder behind (1 of 110 stressed
     interrupts).  Deterministic: the worker, as it makes the link, sends the Ctrl-C to its parent and waits in the
     folder's block long enough for the parent to stop the pool."""
     (tmp_path / "spec.toml").write_text(SPEC)

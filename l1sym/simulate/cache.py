@@ -265,7 +265,7 @@ def _loadable(stem: str, copy: int | Path) -> Iterator[Path]:
 
     The folder is made, used and removed with SIGINT and SIGTERM held (:func:`l1sym._startup.signals_held`; the
     block is one ``dlopen``): a sweep's worker stopped by its pool's SIGTERM while it loaded its task's kernel
-    left the folder in ``$TMPDIR`` (1 of 62 stressed interrupts)."""
+    left the folder in ``$TMPDIR`` (1 of 110 stressed interrupts)."""
     if isinstance(copy, Path):
         yield copy
         return

@@ -729,12 +729,13 @@ def _pool_class() -> type:
     stop and leave; it joins the task handler after the workers are stopped.  CPython's drain
     (``Pool._help_stuff_finish``, 3.8 to 3.13) stops at the first moment the pipe is empty: a task handler that
     had taken the next task before the stop and was pickling it then wrote it into a pipe that no process read
-    any more, and ``terminate()`` joined it for ever -- the hang of a Ctrl-C to a sweep (py-spy: the main thread
-    in ``Pool._terminate_pool``'s ``task_handler.join()``, the task handler in ``Connection._send``; reproduced
-    at will by holding the task handler's first write until the stop, tests/test_signals.py).  This drain goes
-    on until the task handler has left.  The pipe's read lock is taken first as CPython does (no worker takes a
-    task meanwhile), with a deadline: a worker killed while it held it (killed by the out-of-memory killer,
-    say) never gives it back, and the workers are stopped anyway.
+    any more, and ``terminate()`` joined it for ever -- the hang of a Ctrl-C to a sweep (2 of 30 stressed
+    Ctrl-Cs in the first 80 ms after the workers appeared; py-spy: the main thread in ``Pool._terminate_pool``'s
+    ``task_handler.join()``, the task handler in ``Connection._send``; reproduced at will by holding the task
+    handler's first write until the stop, tests/test_signals.py).  This drain goes on until the task handler
+    has left.  The pipe's read lock is taken first as CPython does (no worker takes a task meanwhile), with a
+    deadline: a worker killed while it held it (by the out-of-memory killer, say) never gives it back, and the
+    workers are stopped anyway.
     """
     if not _POOL:
         import multiprocessing.pool
@@ -768,7 +769,7 @@ def _process_pool(pending: list[dict[str, Any]], children: int, here, results: l
     # worker.  multiprocessing's resource tracker is started first: its start unblocks SIGINT and SIGTERM in the
     # calling thread, and started by the pool's first lock (inside Pool()) it undid the mask before the workers
     # were spawned -- a Ctrl-C then printed the traceback of a worker importing site or the editable finder
-    # (5 of 22 stress runs interrupted in the first 0.2 s)
+    # (25 of 47 stressed Ctrl-Cs in the first 0.2 s after the workers appeared)
     if os.name == "posix":
         resource_tracker.ensure_running()
     # and with l1sym._startup.WORKER_ENV naming this process: a worker ignores SIGINT from its first import of l1sym
