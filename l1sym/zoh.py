@@ -22,12 +22,13 @@ Horner form, then ``s`` squarings.  ``s`` and ``q`` are chosen at build time fro
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["zoh_matrices", "zoh", "zoh_parameters", "zoh_sx", "expm_sx"]
+__all__ = ["zoh_matrices", "expm_stack", "zoh", "zoh_parameters", "zoh_sx", "expm_sx"]
 
 
 def zoh_matrices(A, Ts) -> tuple[np.ndarray, np.ndarray]:
@@ -47,7 +48,7 @@ def zoh_matrices(A, Ts) -> tuple[np.ndarray, np.ndarray]:
     -----
     ``expm([[A, I], [0, 0]] Ts) = [[e^{A Ts}, Phi(Ts)], [0, I]]``.  Unlike
     ``A^{-1}(e^{A Ts} - I)`` this holds for singular or ill-conditioned ``A`` (SPEC §2).  A stack is
-    one call of :func:`scipy.linalg.expm`, which takes leading dimensions.
+    one call of :func:`expm_stack` (scipy's ``expm``, the same doubles, less Python per matrix).
 
     Examples
     --------
@@ -57,8 +58,6 @@ def zoh_matrices(A, Ts) -> tuple[np.ndarray, np.ndarray]:
     >>> bool(np.isclose(Ad[0, 0], np.exp(-0.2))), bool(np.isclose(Phi[0, 0], (1 - np.exp(-0.2)) / 2))
     (True, True)
     """
-    import scipy.linalg  # here: 0.25-0.6 s to import, paid only where it computes
-
     A = np.asarray(A, dtype=float)
     n = A.shape[-1]
     lead = A.shape[:-2]
@@ -66,8 +65,75 @@ def zoh_matrices(A, Ts) -> tuple[np.ndarray, np.ndarray]:
     M = np.zeros(lead + (2 * n, 2 * n))
     M[..., :n, :n] = A * T
     M[..., :n, n:] = np.eye(n) * T
-    E = scipy.linalg.expm(M) if n else M
+    E = expm_stack(M) if n else M
     return E[..., :n, :n], E[..., :n, n:]
+
+
+#: Stacks of at least this many matrices go through :func:`expm_stack`'s own loop; fewer, through scipy's.
+STACK_MIN = 8
+
+
+def expm_stack(M: np.ndarray) -> np.ndarray:
+    """:func:`scipy.linalg.expm` of ``M`` (..., k, k), the same doubles, with less Python per matrix.
+
+    scipy's ``expm`` takes a stack but loops over it in Python, with an array-API dispatch and a bandwidth call per
+    matrix: ~40 us a matrix, 0.1 s of the 3,000 small exponentials of a 1,000-draw sweep with drawn delays, more
+    than the exponentials themselves.  Here, for a stack of :data:`STACK_MIN` or more, the matrices that are full
+    (entries both above and below the diagonal: scipy's generic branch) go through scipy's own compiled steps --
+    ``pick_pade_structure``, ``pade_UV_calc`` and the ``s`` squarings, in scipy's order -- in one loop; any other
+    matrix (diagonal or triangular: scipy's special branches), any step that reports a failure, and any scipy
+    without those steps get :func:`scipy.linalg.expm` itself (tests/test_symbolic_zoh.py: bit for bit equal)."""
+    import scipy.linalg  # here: 0.25-0.6 s to import, paid only where it computes
+
+    M = np.asarray(M, dtype=float)
+    k = M.shape[-1]
+    flat = M.reshape(-1, k, k)
+    steps = _pade_steps() if flat.shape[0] >= STACK_MIN and k >= 2 else None
+    if steps is None:
+        return scipy.linalg.expm(M)
+    pick, uv = steps
+    below = np.tril(np.ones((k, k), dtype=bool), -1)
+    nonzero = flat != 0
+    full = (nonzero & below).any(axis=(1, 2)) & (nonzero & below.T).any(axis=(1, 2))
+    out = np.empty_like(flat)
+    work = np.empty((5, k, k))
+    for i in range(flat.shape[0]):
+        if full[i]:
+            work[0] = flat[i]
+            m, s = pick(work)
+            if m >= 0 and uv(work, m) == 0:
+                e = work[0]
+                for _ in range(s):
+                    e = e @ e
+                out[i] = e
+                continue
+        out[i] = scipy.linalg.expm(flat[i])  # scipy's special branches, or its own error
+    return out.reshape(M.shape)
+
+
+@functools.cache
+def _pade_steps():
+    """scipy's compiled steps of ``expm`` (``pick_pade_structure``, ``pade_UV_calc(Am, m)``, as scipy 1.13 on has
+    them), or None where they are not there or do not give scipy's own ``expm`` bit for bit on a probe."""
+    import scipy.linalg  # here: 0.25-0.6 s to import, paid only where it computes
+
+    try:
+        from scipy.linalg._matfuncs_expm import pade_UV_calc, pick_pade_structure
+
+        probe = np.array([[-0.3, 1.2, 0.1], [-2.0, -0.7, 0.4], [0.5, 0.2, -1.1]]) * 3.0  # squared twice
+        work = np.empty((5, 3, 3))
+        work[0] = probe
+        m, s = pick_pade_structure(work)
+        if m < 0 or pade_UV_calc(work, m) != 0:
+            return None
+        e = work[0]
+        for _ in range(s):
+            e = e @ e
+        if s < 1 or not np.array_equal(e, scipy.linalg.expm(probe)):
+            return None
+    except Exception:  # noqa: BLE001  (another scipy: its own expm then)
+        return None
+    return pick_pade_structure, pade_UV_calc
 
 
 def zoh(A, Ts: float, rho: float | None = None):

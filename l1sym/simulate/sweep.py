@@ -150,7 +150,9 @@ def _draw(
         )
         if gains.shape[1] != m:
             raise ConfigError(f"random.input_gain lists {gains.shape[1]} distributions; the plant has {m} inputs")
-        cols.append(np.stack([np.diag(g).reshape(-1, order="F") for g in gains]))
+        diagonal = np.zeros((N, m * m))
+        diagonal[:, :: m + 1] = gains  # each run's diag(g), column-major
+        cols.append(diagonal)
         vary.append("input_gain")
         names += [f"input_gain[{i},{j}]" for j in range(m) for i in range(m)]
     dist = spec.random.get("A_m")
@@ -234,8 +236,10 @@ def _parameter_draws(spec: SweepSpec, config: Config) -> dict[str, Distribution]
     return draws
 
 
-def _plant_and_controller(config: Config, law: str, vary: tuple = ()):
-    design = design_from_config(config)
+def _plant_and_controller(config: Config, law: str, vary: tuple = (), design=None):
+    """The true plant (``vary``: its drawn parameters) and the law's controller; ``design``: the config's, built
+    here unless given (a sweep builds it once per grid point)."""
+    design = design_from_config(config) if design is None else design
     plant = true_plant_from_config(config, design, vary=vary)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -388,11 +392,14 @@ def _check_point(spec: SweepSpec, config: Config, plant, theta: np.ndarray, k: i
     check_signals(config, plant, k, Ts)
 
 
-def _kit(cfg: Config, law: str, vary: tuple, lags: int, jit: bool, spec: SweepSpec, r, y_M, x0s, external=None) -> Kit:
+def _kit(
+    cfg: Config, law: str, vary: tuple, lags: int, jit: bool, spec: SweepSpec, r, y_M, x0s, external=None, design=None
+) -> Kit:
     """The :class:`~l1sym.simulate.batch.Kit` of one (grid point, law): the loop built once, its affine form when
     the kernel can run it, the reference and what every run starts from (shared, or None: per run, in the
-    tasks); with ``external`` the plant's loop alone and the recipe of the step beside it."""
-    plant, controller = _plant_and_controller(cfg, law, vary)
+    tasks); with ``external`` the plant's loop alone and the recipe of the step beside it.  ``design``: the grid
+    point's (built here unless given)."""
+    plant, controller = _plant_and_controller(cfg, law, vary, design)
     sensor = sensor_model(cfg.sensor, plant.n, controller.Ts)
     loop, plan = loop_function(controller, plant, lags=lags, per_run=True, external=external is not None, sensor=sensor)
     form = None
@@ -452,10 +459,10 @@ def _kit(cfg: Config, law: str, vary: tuple, lags: int, jit: bool, spec: SweepSp
     )
 
 
-def _starts(cfg: Config, law: str, vary: tuple, x0s: np.ndarray, external=None) -> np.ndarray:
+def _starts(cfg: Config, law: str, vary: tuple, x0s: np.ndarray, external=None, design=None) -> np.ndarray:
     """Each run's ``[x0; q0]`` (runs x (n + n_q)) for an ``[x0]`` grid: the controller starts at its run's state
     (``x0`` alone with an external step, which starts its own)."""
-    plant, controller = _plant_and_controller(cfg, law, vary)
+    plant, controller = _plant_and_controller(cfg, law, vary, design)
     if external is not None:  # the plant's and its actuators' states: the external step starts its own
         xa0 = plant.actuator_state()
         return np.stack([np.concatenate([x, xa0]) for x in np.asarray(x0s, dtype=float)])
@@ -503,7 +510,8 @@ def _run(
     held = 0.0
     for pi, point in enumerate(spec.design_points()):
         cfg = _apply_design(config, point)
-        plant, _ = _plant_and_controller(cfg, "none")
+        design = design_from_config(cfg)  # once per grid point: its plant here, its laws' kits below
+        plant = true_plant_from_config(cfg, design)
         n, m, Ts = plant.n, plant.m, cfg.controller.Ts
         k = sample_count(t_final, Ts)
         check_sweep_size(spec, k)
@@ -518,8 +526,8 @@ def _run(
         drawn = draw_sharing(spec, n, m)
         total = theta.shape[0]
         for law in spec.laws:
-            kit = _kit(cfg, law, vary, lags, jit, spec, r, y_M, x0s, external)
-            starts = None if x0s is None else _starts(cfg, law, vary, x0s, external)
+            kit = _kit(cfg, law, vary, lags, jit, spec, r, y_M, x0s, external, design)
+            starts = None if x0s is None else _starts(cfg, law, vary, x0s, external, design)
             per = _task_size(kit, total, 1 if executor == "serial" else workers)
             for b0 in range(0, total, per):
                 sel = slice(b0, min(b0 + per, total))
