@@ -158,6 +158,50 @@ def test_batch_with_per_run_coefficients_equals_single_runs(seed):
         assert _rel(rows[j], rs[0]) < 1e-13 and _rel(zb[:, j], zs[:, 0]) < 1e-13
 
 
+@pytest.mark.parametrize("shared_y_M", [True, False])
+def test_lanes_kernel_gives_each_run_the_kernels_own_metrics_bit_for_bit(seed, shared_y_M):
+    """The lanes kernel (runs of one block pattern four to a vector: a sweep's metrics) against the kernel's own
+    metrics mode (one run at a time): every metric and divergence sample the same doubles, over runs of several
+    patterns (delays of 0 to 3.4 samples, counts not multiples of four: spare lanes filled), with runs that diverge
+    at different samples (a 60 ms delay past the delay margin; a |y - y_M| limit that one run's transient
+    crosses), each its own y_M or one shared, and a call boundary inside the 64-sample blocks of the sums."""
+    from l1sym.simulate.affine import _pack_lanes
+    from l1sym.simulate.loop import per_run_data, row_layout
+
+    plant, ctrl = true_plant_from_config(seed, vary=("f1", "f2", "input_gain")), controller_from_config(seed)
+    loop, plan = loop_function(ctrl, plant, lags=62, per_run=True)
+    form = affine_coefficients(loop, plan.per_run)
+    rng = np.random.default_rng(5)
+    B = 11
+    theta = np.column_stack([rng.uniform(-0.1, 0.1, B), rng.normal(0, 0.002, B), rng.uniform(0.6, 1.2, B)])
+    tau = np.array([0.0, 0.0, 1.3e-3, 2.9e-3, 1.3e-3, 3.4e-3, 0.06, 1.0e-3, 2.0e-3, 0.0, 2.0e-3])
+    omega = per_run_data(plant, plan, theta, tau, ctrl.Ts)
+    k, n, m = 4000, plant.n, plant.m
+    lay = row_layout(n, m)
+    rows = np.r_[np.arange(lay["y"].start, lay["y"].stop), np.arange(lay["u_a"].start, lay["u_a"].stop)]
+    run = AffineRunner(form, None, k, batch=B, rows=rows, n_x=n)
+    run.load(form.evaluate(omega))
+    lane_run, first, _, _ = _pack_lanes(*run._augmented, run._nzp // BLOCK, 1)
+    assert lane_run.size % 4 == 0 and lane_run.size > B and len(set(lane_run.tolist())) == B  # spare lanes
+    assert np.all(lane_run[first] == np.arange(B))
+    t = np.arange(k) * ctrl.Ts
+    r = np.where(t >= 0.1, 1.0, 0.0)[:, None]
+    y_M = 0.9 * r * (1 - np.exp(-(t[:, None] - 0.1).clip(0) * 20))
+    if not shared_y_M:
+        y_M = y_M[None] * rng.uniform(0.9, 1.1, (B, 1, 1))
+    z0 = np.zeros((form.n_z, B))
+    z0[n : n + ctrl.n_q] = ctrl.initial_state()[:, None]
+    limit = np.zeros(B)
+    limit[3] = 0.05  # its |y - y_M| passes 0.05 in the transient: diverged there by the limit
+    limit[4] = 1e3
+    runs = {flag: run.metrics(z0, r, y_M, r, ctrl.Ts, dev_limit=limit, lanes=flag) for flag in (True, False)}
+    for key in ("peak", "iae", "max_u_a", "final", "bad"):
+        assert np.array_equal(runs[True][key], runs[False][key], equal_nan=True), key
+    bad = runs[False]["bad"]
+    assert bad[6] > 0 and bad[3] > 0 and bad[3] != bad[6] and np.sum(bad >= 0) == 2  # two diverged, apart
+    assert run._lanes is not None  # the lanes path ran
+
+
 @pytest.mark.parametrize(
     "f1, affine",
     [("0.05", True), ("0.05*sin(2*t)", True), ("0.02*x[1]", True), ("0.02*x[1]**2", False), ("0.05*tanh(x[0])", False)],

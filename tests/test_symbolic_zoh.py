@@ -53,3 +53,27 @@ def test_it_generates_plain_c(tmp_path):
     cg.add(f)
     src = cg.dump()
     assert "if (" not in src.split("static int casadi_f0")[1].split("return 0;")[0].replace("if (res[", "")
+
+
+@pytest.mark.parametrize("kind", ["full", "upper", "lower", "diagonal", "large"])
+def test_expm_stack_is_scipys_expm_bit_for_bit(kind):
+    """:func:`l1sym.zoh.expm_stack` (scipy's compiled expm steps in one loop) gives scipy.linalg.expm's doubles on
+    stacks of every branch scipy has: full matrices (its generic branch, with and without squarings), triangular
+    ones and diagonal ones (its own special branches), in a stack with leading dimensions, and ones whose squarings
+    overflow (inf and NaN where scipy's have them)."""
+    import scipy.linalg
+
+    from l1sym.zoh import STACK_MIN, _pade_steps, expm_stack
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(3, STACK_MIN, 6, 6)) * np.array([1e-3, 0.3, 20.0])[:, None, None, None]
+    A = {
+        "full": A,
+        "upper": np.triu(A),
+        "lower": np.tril(A),
+        "diagonal": A * np.eye(6),
+        "large": A * 100,
+    }[kind]
+    assert _pade_steps() is not None  # the fast loop ran (scipy >= 1.13 here), not scipy's own
+    with np.errstate(all="ignore"):
+        assert np.array_equal(expm_stack(A), scipy.linalg.expm(A), equal_nan=True)

@@ -135,3 +135,127 @@ void l1sym_affine(long K, long B, long per_run, long k0, long last, const long *
     for (long run = 0; run < B; ++run)
       if (bad[run] < 0) memcpy(zw + 2 * run * NW, zw + (2 * run + 1) * NW, NZP * sizeof(double));
 }
+
+/* ---- the lanes kernel: a sweep's runs reduced to their metrics, four runs of one pattern per vector ----------------
+ * Runs whose block-sparse patterns are the same (a sweep's draws of one delay-line shape) go in groups of four,
+ * each group's w vectors interleaved (zw: G x 2 x NW x 4, the four runs innermost) and its coefficients too (val:
+ * per entry 4 rows x 4 runs): one vector operation steps the group's four runs, where the kernel above steps one
+ * run's four rows.  Each run's arithmetic is the kernel's own, operation for operation: the same entries in the
+ * same order into the same four accumulators, summed as (a0 + a1) + (a2 + a3), so its numbers are the same doubles.
+ * Per run (lane L = 4 g + l, its run lane_run[L]: the same run may fill a group's spare lanes, its copies' results
+ * ignored): the divergence and the metrics as in l1sym_affine's metrics mode (no rows kept, no forcing). */
+#define LD(p) (*(const v4u *)(p))
+
+/* rows 4 i .. 4 i + 3 of the group's product for rows < nrows, two rows at a time (8 accumulators, in registers) */
+static inline void product_lanes(long nb, long nrows, const long *ptr, const int *col, const double *val,
+                                 const double *restrict w, double *restrict out)
+{
+  for (long i = 0; i < nb; ++i) {
+    const long start = ptr[i], end = ptr[i + 1];
+    for (long rr = 0; rr < 4 && 4 * i + rr < nrows; rr += 2) {
+      const v4 zero = {0.0, 0.0, 0.0, 0.0};
+      v4 a0 = zero, a1 = zero, a2 = zero, a3 = zero, b0 = zero, b1 = zero, b2 = zero, b3 = zero;
+      const double *v = val + 4 * rr;
+      long e = start;
+      for (; e + 4 <= end; e += 4) {
+        const v4 w0 = LD(w + 4 * col[e]), w1 = LD(w + 4 * col[e + 1]);
+        const v4 w2 = LD(w + 4 * col[e + 2]), w3 = LD(w + 4 * col[e + 3]);
+        a0 += LD(v + 16 * e) * w0;
+        b0 += LD(v + 16 * e + 4) * w0;
+        a1 += LD(v + 16 * e + 16) * w1;
+        b1 += LD(v + 16 * e + 20) * w1;
+        a2 += LD(v + 16 * e + 32) * w2;
+        b2 += LD(v + 16 * e + 36) * w2;
+        a3 += LD(v + 16 * e + 48) * w3;
+        b3 += LD(v + 16 * e + 52) * w3;
+      }
+      for (; e < end; ++e) {
+        const v4 w0 = LD(w + 4 * col[e]);
+        a0 += LD(v + 16 * e) * w0;
+        b0 += LD(v + 16 * e + 4) * w0;
+      }
+      *(v4u *)(out + 4 * (4 * i + rr)) = (a0 + a1) + (a2 + a3);
+      *(v4u *)(out + 4 * (4 * i + rr + 1)) = (b0 + b1) + (b2 + b3);
+    }
+  }
+}
+
+typedef long v4l __attribute__((vector_size(32)));
+/* |x| of each lane (the sign bit cleared: fabs, NaN included) and a lane-wise choice (mask lanes: -1, else 0) */
+static inline v4 vabs(v4 x) { return (v4)((v4l)x & (v4l){~(1L << 63), ~(1L << 63), ~(1L << 63), ~(1L << 63)}); }
+static inline v4 pick(v4l mask, v4 a, v4 b) { return (v4)((mask & (v4l)a) | (~mask & (v4l)b)); }
+
+L1_CLONES
+void l1sym_affine_lanes(long K, long G, long k0, long last, const long *ptr, const int *col, const double *val,
+                        const long *rptr, const int *rcol, const double *rval, const double *R, double *zw, long *bad,
+                        long nx, double bound, const double *ym, long ym_run, const long *lane_run,
+                        const double *r_out, double *met, long m)
+{
+  for (long g = 0; g < G; ++g) {
+    long *gbad = bad + 4 * g;
+    double *gmet = met + 4 * g * METRICS;
+    const long *p = ptr + g * (NB + 1), *rp = rptr + g * (NRB + 1);
+    const double *y_run[4];
+    v4 mt[METRICS]; /* the group's metrics, a vector each (lane l: run lane_run[4 g + l]) */
+    v4l live;
+    for (int l = 0; l < 4; ++l) {
+      y_run[l] = ym + lane_run[4 * g + l] * ym_run;
+      for (int j = 0; j < METRICS; ++j) mt[j][l] = gmet[l * METRICS + j];
+      live[l] = gbad[l] < 0 ? -1 : 0;
+    }
+    const v4 zero = {0.0, 0.0, 0.0, 0.0};
+    const v4 bnd = {bound, bound, bound, bound};
+    const v4l checked = mt[5] > zero; /* a run with its own |y - y_M| limit */
+    for (long k = 0; k < K; ++k) {
+      if (!(live[0] | live[1] | live[2] | live[3])) break;
+      const long ka = k0 + k;
+      double *restrict w = zw + (2 * g + (k & 1)) * NW * 4;
+      double *restrict wn = zw + (2 * g + 1 - (k & 1)) * NW * 4;
+      for (long j = 0; j < NR; ++j) {
+        const double rj = R[k * NR + j];
+        for (int l = 0; l < 4; ++l) w[4 * (NZP + j) + l] = rj;
+      }
+      double row[4 * 4 * NRB + 8]; /* rows x 4 runs (two rows at a time: one beyond the last) */
+      product_lanes(NRB, NROW, rp, rcol, rval, w, row);
+      /* the kernel's metrics mode, lane by lane as vectors: each lane's operations and their order as there */
+      v4l diverged = {0, 0, 0, 0};
+      for (long i = 0; i < nx; ++i) diverged |= ~(vabs(LD(w + 4 * i)) <= bnd);
+      v4 y_M[m > 0 ? m : 1];
+      for (long i = 0; i < m; ++i)
+        for (int l = 0; l < 4; ++l) y_M[i][l] = y_run[l][ka * m + i];
+      const v4l limited = ~diverged & checked;
+      for (long i = 0; i < m; ++i) diverged |= limited & ~(vabs(LD(row + 4 * i) - y_M[i]) <= mt[5]);
+      const v4l fresh = live & diverged;
+      if (fresh[0] | fresh[1] | fresh[2] | fresh[3])
+        for (int l = 0; l < 4; ++l)
+          if (fresh[l]) gbad[l] = ka;
+      const v4l ok = live & ~diverged;
+      live = ok;
+      for (long i = 0; i < m; ++i) {
+        const v4 d = vabs(LD(row + 4 * i) - y_M[i]), u = vabs(LD(row + 4 * (m + i)));
+        mt[0] = pick(ok & (d > mt[0]), d, mt[0]);
+        mt[2] = pick(ok, mt[2] + d, mt[2]);
+        mt[3] = pick(ok & (u > mt[3]), u, mt[3]);
+      }
+      if ((ka & 63) == 63) { /* the sum in blocks of 64 samples, as above */
+        mt[1] = pick(ok, mt[1] + mt[2], mt[1]);
+        mt[2] = pick(ok, zero, mt[2]);
+      }
+      if (ka == last) {
+        v4 f = zero;
+        for (long i = 0; i < m; ++i) {
+          v4 ro;
+          for (int l = 0; l < 4; ++l) ro[l] = r_out[ka * m + i];
+          const v4 e = vabs(ro - LD(row + 4 * i));
+          f = pick(e > f, e, f);
+        }
+        mt[4] = pick(ok, f, mt[4]);
+      }
+      product_lanes(NB, NZ, p, col, val, w, wn);
+    }
+    for (int l = 0; l < 4; ++l)
+      for (int j = 0; j < METRICS; ++j) gmet[l * METRICS + j] = mt[j][l];
+    if (K & 1) /* the group's last state is in its second vector: back to the first, where the next call reads it */
+      memcpy(zw + 2 * g * NW * 4, zw + (2 * g + 1) * NW * 4, 4 * NW * sizeof(double));
+  }
+}
