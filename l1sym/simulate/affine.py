@@ -346,7 +346,10 @@ class AffineRunner:
         fn.argtypes = argtypes
         fn.restype = None
         lanes = self._lib.l1sym_affine_lanes
-        lanes.argtypes = [lng] * 4 + [p_l, p_i, p_d] * 2 + [p_d, p_d, p_l, lng, dbl, p_d, lng, p_l, p_d, p_d, lng]
+        lanes_args: list[Any] = (
+            [lng] * 4 + [p_l, p_i, p_d] * 2 + [p_d, p_d, p_l, lng, dbl, p_d, lng, p_l, p_d, p_d, lng]
+        )
+        lanes.argtypes = lanes_args
         lanes.restype = None
         self._fn, self._lanes_fn, self._pd, self._pl, self._pi = fn, lanes, p_d, p_l, p_i
         self._lanes: tuple | None = None

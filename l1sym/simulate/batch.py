@@ -17,6 +17,8 @@ coefficients and its own pattern in the kernel, and the batch's runs never mix.
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -71,6 +73,9 @@ class Kit:
     lti : AffineLoop or None
         The closed loop's affine form (the law's own graph, also with ``--sil``) whose one-sample transition matrix
         gives each run's ``spectral_radius`` and ``stable``; None when the loop is not LTI (no verdict).
+    key : the kit's identity among the tasks a process runs (the sweep gives each kit its own): a process keeps what
+        it builds for one kit's batches -- the mapped Jacobians and coefficients, the kernel's runner -- for its next
+        task of the same kit (:func:`_kept`); "" keeps nothing.
     """
 
     plan: LoopPlan
@@ -92,6 +97,7 @@ class Kit:
     trim: np.ndarray | None = None
     p_of_t: ca.Function | None = None
     lti: AffineLoop | None = None
+    key: str = ""
 
     @property
     def samples(self) -> int:
@@ -199,6 +205,33 @@ def _kernel_records(met: dict[str, np.ndarray], Ts: float) -> list[dict[str, Any
     return out
 
 
+#: What a process keeps of the kits it ran, per thread (a runner's buffers are its own): the last few kits' mapped
+#: Functions and runners, by (kit key, what, batch size).  Building them per task took ~10 % of a 1,000-draw task
+#: of the seed sweep (the two maps of CasADi Functions, the kernel's library loaded, its buffers), once per task in
+#: a worker, where every task brings its kit anew.
+_KEPT = threading.local()
+#: Entries kept per thread (a few kits' batch sizes).
+KEPT_ENTRIES = 12
+
+
+def _kept(kit: Kit, what: str, b: int, make, *args, **kwargs):
+    """``make(*args, **kwargs)``, kept for the process's next task of the same kit (:data:`_KEPT`; none without
+    ``kit.key``)."""
+    if not kit.key:
+        return make(*args, **kwargs)
+    cache = getattr(_KEPT, "entries", None)
+    if cache is None:
+        cache = _KEPT.entries = OrderedDict()
+    key = (kit.key, what, b)
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = cache[key] = make(*args, **kwargs)
+    while len(cache) > KEPT_ENTRIES:
+        cache.popitem(last=False)
+    return value
+
+
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
     """Every draw of one task -- a kit, a share of its draws (``theta``: draws x (parameters + 1), the delay last)
     and, when the kit has none, each run's ``z0`` and the ``y_M`` of its start (``y_M_of``) -- in batches, with one BLAS thread (a top-level
@@ -217,13 +250,16 @@ def _run_task(task: dict[str, Any]) -> dict[str, Any]:
     keep = np.r_[np.arange(n + m), y_rows]  # x, u_a, y (the rows of the non-kernel paths)
     t = np.arange(k) * Ts
     runners: dict[int, Any] = {}
-    evaluators: dict[int, Any] = {}  # the coefficients Function mapped over a batch of b runs, once per b
     records, traj = [], []
     faults = 0
     for s0 in range(0, N, B):
         sel = theta[s0 : s0 + B]
         b = sel.shape[0]
-        omega = run_data(kit.jacobians, n, m, kit.plan, sel[:, :-1], sel[:, -1], Ts, n_x=kit.jacobians.size1_in(1))
+        exact = kit.plan.integrator == "exact-zoh"  # the Jacobians mapped over the batch (the exact ZOH's only)
+        mapped = _kept(kit, "jacobians", b, kit.jacobians.map, b) if exact else None
+        omega = run_data(
+            kit.jacobians, n, m, kit.plan, sel[:, :-1], sel[:, -1], Ts, n_x=kit.jacobians.size1_in(1), mapped=mapped
+        )
         # each run's start and desired response: the kit's, shared, or the task's own (an [x0] grid)
         head = np.tile(kit.z0, (b, 1)) if kit.z0 is not None else np.asarray(task["z0"])[s0 : s0 + b]
         z0 = np.hstack([head, np.zeros((b, kit.plan.lags * m))]).T  # (n_z, b)
@@ -236,16 +272,13 @@ def _run_task(task: dict[str, Any]) -> dict[str, Any]:
         coefs = None  # the runs' affine coefficients, for the kernel and the verdicts
         lti = kit.form if kit.form is not None else kit.lti
         if lti is not None and lti.coefficients is not None:
-            if b not in evaluators:
-                evaluators[b] = lti.evaluator(b)
-            coefs = evaluators[b](omega)
+            coefs = _kept(kit, "coefficients", b, lti.evaluator, b)(omega)
         elif lti is not None:
             coefs = lti.evaluate()
         M = None if coefs is None else coefs[0]
         if kit.form is not None and not kit.decimate:
-            if b not in runners:
-                runners[b] = AffineRunner(kit.form, None, k, batch=b, rows=np.r_[y_rows, u_rows], n_x=n)
-            run = runners[b]
+            metric_rows = np.r_[y_rows, u_rows]
+            run = _kept(kit, "metrics", b, AffineRunner, kit.form, None, k, batch=b, rows=metric_rows, n_x=n)
             run.load(coefs)
             if y_M.ndim == 2:
                 limit = np.full(b, DIVERGED_REL * run_scale(y_M, kit.r_out))

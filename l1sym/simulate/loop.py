@@ -353,18 +353,27 @@ def per_run_data(plant: TruePlant, plan: LoopPlan, theta: np.ndarray, tau: np.nd
 
 
 def run_data(
-    jacobians: ca.Function, n: int, m: int, plan: LoopPlan, theta, tau, Ts: float, *, n_x: int | None = None
+    jacobians: ca.Function,
+    n: int,
+    m: int,
+    plan: LoopPlan,
+    theta,
+    tau,
+    Ts: float,
+    *,
+    n_x: int | None = None,
+    mapped: ca.Function | None = None,
 ) -> np.ndarray:
     """:func:`per_run_data` from the plant's Jacobians Function (:meth:`TruePlant.jacobians`) and its sizes alone:
     what a sweep's worker process holds of the plant (``n_x``: the integrated state with the actuators', default
-    ``n``)."""
+    ``n``; ``mapped``: ``jacobians.map(runs)`` when the caller keeps one, else it is made here)."""
     n_x = n if n_x is None else n_x
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     N = theta.shape[0]
     tau = np.broadcast_to(np.asarray(tau, dtype=float), (N,))
     H = plan.lags + 1
     if plan.integrator == "exact-zoh":
-        J = jacobians.map(N)
+        J = jacobians.map(N) if mapped is None else mapped
         out = J(np.zeros((1, N)), np.zeros((n_x, N)), np.zeros((m, N)), np.zeros((m, N)), np.zeros((n, N)), theta.T)
         A, B_v, B_r, B_d = (np.asarray(M, dtype=float).reshape(M.shape[0], N, -1).transpose(1, 0, 2) for M in out[:4])
         g = np.asarray(out[4], dtype=float).T  # the forcing at x = 0: constant per run

@@ -30,6 +30,7 @@ import re
 import signal
 import sys
 import time
+import uuid
 import warnings
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
@@ -430,6 +431,7 @@ def _kit(
             trim=plant.trim,
             p_of_t=plant.p_of_t if controller.scheduled else None,
             lti=lti,
+            key=uuid.uuid4().hex,
         )
     # an LTI loop's affine form gives each run's stability verdict, also where the loop Function runs it (None for a
     # loop that is not exactly affine: a quantising sensor's floor, a step of the state; no Jacobian verdict then)
@@ -456,6 +458,7 @@ def _kit(
         decimate=spec.decimate,
         batch=spec.batch,
         lti=lti,
+        key=uuid.uuid4().hex,  # a worker keeps what it builds for this kit's batches for its next task of it
     )
 
 
@@ -551,22 +554,18 @@ def _run(
     results, ran = _execute(tasks, executor, workers, client, progress)
     wall = time.perf_counter() - start
     runs = []
-    for res, mt in zip(results, meta):
+    for res, mt in zip(results, meta):  # (the task's columns as lists once: 40,000 runs' records took 0.5 s so)
+        head = {"point": mt["point"], **{f"design.{k}": v for k, v in mt["design"].items()}, "law": mt["law"]}
+        thetas = mt["theta"].tolist()
+        x0s = None if mt["x0"] is None else mt["x0"].tolist()
+        trajectories = res.get("trajectories")
         for j, met in enumerate(res["metrics"]):
-            th = mt["theta"][j]
-            rec = {
-                "point": mt["point"],
-                **{f"design.{k}": v for k, v in mt["design"].items()},
-                "law": mt["law"],
-                "draw": mt["draws"][j],
-                "tau": float(th[-1]),
-                "theta": th.tolist(),
-                **met,
-            }
-            if mt["x0"] is not None:
-                rec["x0"] = mt["x0"][j].tolist()
-            if res.get("trajectories"):
-                rec["trajectory"] = res["trajectories"][j]
+            th = thetas[j]
+            rec = {**head, "draw": mt["draws"][j], "tau": th[-1], "theta": th, **met}
+            if x0s is not None:
+                rec["x0"] = x0s[j]
+            if trajectories:
+                rec["trajectory"] = trajectories[j]
             runs.append(rec)
     info = {
         "executor": ran["executor"],
@@ -797,12 +796,13 @@ def summarize(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         groups.setdefault((r["point"], r["law"]), []).append(r)
     out = []
     for (point, law), rs in sorted(groups.items()):
+        diverged = np.array([bool(r["diverged"]) for r in rs], dtype=bool)
         row = {
             "point": point,
             "law": law,
             **{k: v for k, v in rs[0].items() if k.startswith("design.")},
             "runs": len(rs),
-            "diverged": int(sum(r["diverged"] for r in rs)),
+            "diverged": int(diverged.sum()),
             # counted apart from diverged: an unstable loop may not have grown past the bounds by t_final
             "unstable": _count_unstable(rs),
             "spectral_radius_max": max(
@@ -810,7 +810,8 @@ def summarize(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             ),
         }
         for metric in ("peak_deviation", "iae_deviation", "final_error", "max_u_a"):
-            v = np.array([r[metric] for r in rs if not r["diverged"]], dtype=float)
+            # None (a run without the metric) is NaN here, dropped below with the runs' own NaN
+            v = np.array([r[metric] for r in rs], dtype=float)[~diverged]
             v = v[np.isfinite(v)]
             if v.size:
                 row[metric] = {
