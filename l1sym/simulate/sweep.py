@@ -480,13 +480,23 @@ def _start(x0: np.ndarray, controller, plant, sensor) -> np.ndarray:
     return np.concatenate(parts + ([sensor.start(x0)] if sensor is not None else []))
 
 
+#: Draws per task at most when the kernel's tasks go to several processes: the pool's end waits for the tasks in
+#: flight (two per worker), so a task of a fifth of a second or less (512 seed draws of 10^4 samples) keeps that
+#: wait short, and a task of 256-1024 draws costs the same per draw (measured, the kit's maps and runner kept by the
+#: process between its tasks).
+PARALLEL_TASK_DRAWS = 512
+
+
 def _task_size(kit: Kit, total: int, workers: int) -> int:
     """Draws per task: at most a batch; for the kernel at least 4 tasks per process when there are enough draws
-    (balance: its tasks cost little to start); for the loop Function as few as the batch and the processes allow
-    (each task builds and compiles its mapped loop, ~0.3 s), split evenly."""
+    (balance: its tasks cost little to start), and at most :data:`PARALLEL_TASK_DRAWS` with several processes;
+    for the loop Function as few as the batch and the processes allow (each task builds and compiles its mapped
+    loop, ~0.3 s), split evenly."""
     batch = kit.batch_size(total)
     if kit.form is not None and not kit.decimate:
         tasks = max(-(-total // batch), 4 * workers if workers > 1 else 1)
+        if workers > 1:
+            tasks = max(tasks, -(-total // PARALLEL_TASK_DRAWS))
     else:
         tasks = max(-(-total // batch), min(total, workers))
     return max(1, -(-total // tasks))
