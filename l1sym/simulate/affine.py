@@ -17,7 +17,9 @@ the same shape pays no compile.  The kernel keeps the rows of every K-th sample 
 for divergence, or reduces a sweep's runs to their metrics as they go.
 
 A sweep's runs each have their own plant (:func:`l1sym.simulate.loop.per_run_data`): the kernel steps every run
-with its own coefficients and pattern, in groups whose data stay in L1.
+with its own coefficients and pattern, in groups whose data stay in L1; reduced to their metrics, the runs of one
+pattern (a drawn delay's columns of the delay line) go four to a vector instead (the lanes kernel, each run's
+numbers the same doubles).
 """
 
 from __future__ import annotations
