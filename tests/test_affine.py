@@ -165,7 +165,6 @@ def test_lanes_kernel_gives_each_run_the_kernels_own_metrics_bit_for_bit(seed, s
     patterns (delays of 0 to 3.4 samples, counts not multiples of four: spare lanes filled), with runs that diverge
     at different samples (a 60 ms delay past the delay margin; a |y - y_M| limit that one run's transient
     crosses), each its own y_M or one shared, and a call boundary inside the 64-sample blocks of the sums."""
-    from l1sym.simulate.affine import _pack_lanes
     from l1sym.simulate.loop import per_run_data, row_layout
 
     plant, ctrl = true_plant_from_config(seed, vary=("f1", "f2", "input_gain")), controller_from_config(seed)
@@ -179,9 +178,10 @@ def test_lanes_kernel_gives_each_run_the_kernels_own_metrics_bit_for_bit(seed, s
     k, n, m = 4000, plant.n, plant.m
     lay = row_layout(n, m)
     rows = np.r_[np.arange(lay["y"].start, lay["y"].stop), np.arange(lay["u_a"].start, lay["u_a"].stop)]
-    run = AffineRunner(form, None, k, batch=B, rows=rows, n_x=n)
+    run = AffineRunner(form, None, k, batch=B, rows=rows, n_x=n, lanes=True)
     run.load(form.evaluate(omega))
-    lane_run, first, _, _ = _pack_lanes(*run._augmented, run._nzp // BLOCK, 1)
+    assert run._lanes is not None
+    lane_run, first, _, _ = run._lanes
     assert lane_run.size % 4 == 0 and lane_run.size > B and len(set(lane_run.tolist())) == B  # spare lanes
     assert np.all(lane_run[first] == np.arange(B))
     t = np.arange(k) * ctrl.Ts
@@ -199,7 +199,6 @@ def test_lanes_kernel_gives_each_run_the_kernels_own_metrics_bit_for_bit(seed, s
         assert np.array_equal(runs[True][key], runs[False][key], equal_nan=True), key
     bad = runs[False]["bad"]
     assert bad[6] > 0 and bad[3] > 0 and bad[3] != bad[6] and np.sum(bad >= 0) == 2  # two diverged, apart
-    assert run._lanes is not None  # the lanes path ran
 
 
 @pytest.mark.parametrize(

@@ -314,8 +314,10 @@ class AffineRunner:
         schur: bool | None = None,
         rows=None,
         n_x: int = 0,
+        lanes: bool = False,
     ):
         self.form, self.chunk, self.batch = form, int(chunk), int(batch)
+        self.lanes = bool(lanes)
         self.rows = np.arange(form.n_row) if rows is None else np.asarray(rows, dtype=int).reshape(-1)
         self.n_row = int(self.rows.size)
         self.n_x = int(n_x)
@@ -347,13 +349,13 @@ class AffineRunner:
         )
         fn.argtypes = argtypes
         fn.restype = None
-        lanes = self._lib.l1sym_affine_lanes
+        lanes_fn = self._lib.l1sym_affine_lanes
         lanes_args: list[Any] = (
             [lng] * 4 + [p_l, p_i, p_d] * 2 + [p_d, p_d, p_l, lng, dbl, p_d, lng, p_l, p_d, p_d, lng]
         )
-        lanes.argtypes = lanes_args
-        lanes.restype = None
-        self._fn, self._lanes_fn, self._pd, self._pl, self._pi = fn, lanes, p_d, p_l, p_i
+        lanes_fn.argtypes = lanes_args
+        lanes_fn.restype = None
+        self._fn, self._lanes_fn, self._pd, self._pl, self._pi = fn, lanes_fn, p_d, p_l, p_i
         self._lanes: tuple | None = None
         if coefficients is not None:
             self.load(coefficients)
@@ -380,8 +382,9 @@ class AffineRunner:
         rows[:, :, -1] = e.reshape(runs, form.n_row)
         self._state = _pack(state, nzp // BLOCK)
         self._rowmat = _pack(rows[:, self.rows], -(-self.n_row // BLOCK))
-        self._augmented = (state, rows[:, self.rows]) if self.per_run and not self.schur else None
-        self._lanes = None
+        self._lanes = None  # each run its own coefficients, for metrics: the lanes kernel's packing too
+        if self.lanes and self.per_run and not self.schur:
+            self._lanes = _pack_lanes(state, rows[:, self.rows], nzp // BLOCK, -(-self.n_row // BLOCK))
 
     @property
     def bytes_per_sample(self) -> int:
@@ -506,9 +509,10 @@ class AffineRunner:
         divergence, as :func:`l1sym.simulate.batch.metrics` does on the rows.  ``dev_limit`` (batch,): a run whose
         ``|y - y_M|`` exceeds its entry (> 0) has diverged there too (:func:`l1sym.simulate.batch.diverged_at`).
 
-        Runs with their own coefficients go through the lanes kernel (``l1sym_affine_lanes``: the runs of one
-        pattern four to a vector, 1.6-1.9x faster on the seed sweep, measured), each run's numbers the same doubles
-        as the kernel's own (``lanes=False``: tests/test_affine.py).
+        In a runner made with ``lanes=True`` (a sweep's), runs with their own coefficients go through the lanes
+        kernel (``l1sym_affine_lanes``: the runs of one pattern four to a vector, 1.6-1.9x faster on the seed sweep,
+        measured), each run's numbers the same doubles as the kernel's own (``lanes=False`` here: that kernel;
+        tests/test_affine.py).
         """
         self._set_state(z0)  # each run's own start (an [x0] grid): without it the kernel ran from the last state
         samples, m = r_out.shape
@@ -522,9 +526,7 @@ class AffineRunner:
         R = np.ascontiguousarray(r, dtype=float).reshape(samples, self.form.n_r)
         # calls of ~10^6 run-samples: a Ctrl-C waits for one call at most (a fraction of a second)
         step = max(64, (1 << 20) // max(1, self.batch) // 64 * 64)
-        if (
-            lanes and self._augmented is not None and self.n_row == 2 * m
-        ):  # each run its own coefficients: the lanes kernel
+        if lanes and self._lanes is not None and self.n_row == 2 * m:  # each run its own coefficients
             met, bad = self._metrics_lanes(z0, R, y_M, ym_run, r_out, met, samples, step)
             samples = 0
         for s in range(0, samples, step):
@@ -553,10 +555,7 @@ class AffineRunner:
     def _metrics_lanes(self, z0, R, y_M, ym_run, r_out, met, samples: int, step: int):
         """:meth:`metrics` by the lanes kernel (``l1sym_affine_lanes``: runs of one pattern four to a vector, each
         run's numbers the same doubles as the kernel's own): per run ``(met, bad)``."""
-        if self._lanes is None:
-            assert self._augmented is not None
-            state, rows = self._augmented
-            self._lanes = _pack_lanes(state, rows, self._nzp // BLOCK, -(-self.n_row // BLOCK))
+        assert self._lanes is not None  # packed by load() (a runner made with lanes=True)
         lane_run, first_lane, (ptr, col, val), (rptr, rcol, rval) = self._lanes
         G = lane_run.size // LANES
         nz, nw = self.form.n_z, self._width

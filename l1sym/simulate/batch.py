@@ -205,12 +205,13 @@ def _kernel_records(met: dict[str, np.ndarray], Ts: float) -> list[dict[str, Any
     return out
 
 
-#: What a process keeps of the kits it ran, per thread (a runner's buffers are its own): the last few kits' mapped
-#: Functions and runners, by (kit key, what, batch size).  Building them per task took ~10 % of a 1,000-draw task
+#: What a process keeps of the kit it ran last, per thread (a runner's buffers are its own): its mapped Functions
+#: and runners, by (kit key, what, batch size); a task of another kit starts afresh (a large loop's runner holds up
+#: to BATCH_BYTES of coefficients).  Building them per task took ~10 % of a 1,000-draw task
 #: of the seed sweep (the two maps of CasADi Functions, the kernel's library loaded, its buffers), once per task in
 #: a worker, where every task brings its kit anew.
 _KEPT = threading.local()
-#: Entries kept per thread (a few kits' batch sizes).
+#: Entries kept per thread (the kit's batch sizes: its tasks' sizes and their last batches).
 KEPT_ENTRIES = 12
 
 
@@ -220,8 +221,9 @@ def _kept(kit: Kit, what: str, b: int, make, *args, **kwargs):
     if not kit.key:
         return make(*args, **kwargs)
     cache = getattr(_KEPT, "entries", None)
-    if cache is None:
+    if cache is None or getattr(_KEPT, "kit", None) != kit.key:  # one kit's at a time (a large loop's runner is big)
         cache = _KEPT.entries = OrderedDict()
+        _KEPT.kit = kit.key
     key = (kit.key, what, b)
     if key in cache:
         cache.move_to_end(key)
@@ -278,7 +280,9 @@ def _run_task(task: dict[str, Any]) -> dict[str, Any]:
         M = None if coefs is None else coefs[0]
         if kit.form is not None and not kit.decimate:
             metric_rows = np.r_[y_rows, u_rows]
-            run = _kept(kit, "metrics", b, AffineRunner, kit.form, None, k, batch=b, rows=metric_rows, n_x=n)
+            run = _kept(
+                kit, "metrics", b, AffineRunner, kit.form, None, k, batch=b, rows=metric_rows, n_x=n, lanes=True
+            )
             run.load(coefs)
             if y_M.ndim == 2:
                 limit = np.full(b, DIVERGED_REL * run_scale(y_M, kit.r_out))
