@@ -1,9 +1,9 @@
 /* The affine loop kernel of l1sym (l1sym/simulate/affine.py): z_{k+1} = M z_k + N r_k + b (+ F_k on z[0:NF]) and
  * row_k = C z_k + D r_k + e, for a batch of runs, each run possibly with its own coefficients.
  *
- * The caller defines, above this text, the shape: NZP (the loop state padded to a multiple of 4), NR (reference
- * entries), NF (forced plant states, >= 1), NROW (rows computed per sample) and GROUP (runs advanced together
- * when each has its own coefficients).
+ * The caller defines, above this text, the shape: NZP (the loop state padded to a multiple of 4), NZ (the loop
+ * state), NR (reference entries), NF (forced plant states, >= 1), NROW (rows computed per sample) and GROUP (runs
+ * advanced together when each has its own coefficients).
  *
  * A run's state is its vector w = [z (NZP); r_k (NR); 1]: the augmented products [M N b] w and [C D e] w.  Both
  * matrices are stored block-sparse: blocks of 4 rows, and for each block only the columns of w where one of its
