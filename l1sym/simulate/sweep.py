@@ -30,6 +30,7 @@ import re
 import signal
 import sys
 import time
+import uuid
 import warnings
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
@@ -155,7 +156,9 @@ def _draw(
         )
         if gains.shape[1] != m:
             raise ConfigError(f"random.input_gain lists {gains.shape[1]} distributions; the plant has {m} inputs")
-        cols.append(np.stack([np.diag(g).reshape(-1, order="F") for g in gains]))
+        diagonal = np.zeros((N, m * m))
+        diagonal[:, :: m + 1] = gains  # each run's diag(g), column-major
+        cols.append(diagonal)
         vary.append("input_gain")
         names += [f"input_gain[{i},{j}]" for j in range(m) for i in range(m)]
     dist = spec.random.get("A_m")
@@ -239,8 +242,10 @@ def _parameter_draws(spec: SweepSpec, config: Config) -> dict[str, Distribution]
     return draws
 
 
-def _plant_and_controller(config: Config, law: str, vary: tuple = ()):
-    design = design_from_config(config)
+def _plant_and_controller(config: Config, law: str, vary: tuple = (), design=None):
+    """The true plant (``vary``: its drawn parameters) and the law's controller; ``design``: the config's, built
+    here unless given (a sweep builds it once per grid point)."""
+    design = design_from_config(config) if design is None else design
     plant = true_plant_from_config(config, design, vary=vary)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -393,11 +398,14 @@ def _check_point(spec: SweepSpec, config: Config, plant, theta: np.ndarray, k: i
     check_signals(config, plant, k, Ts)
 
 
-def _kit(cfg: Config, law: str, vary: tuple, lags: int, jit: bool, spec: SweepSpec, r, y_M, x0s, external=None) -> Kit:
+def _kit(
+    cfg: Config, law: str, vary: tuple, lags: int, jit: bool, spec: SweepSpec, r, y_M, x0s, external=None, design=None
+) -> Kit:
     """The :class:`~l1sym.simulate.batch.Kit` of one (grid point, law): the loop built once, its affine form when
     the kernel can run it, the reference and what every run starts from (shared, or None: per run, in the
-    tasks); with ``external`` the plant's loop alone and the recipe of the step beside it."""
-    plant, controller = _plant_and_controller(cfg, law, vary)
+    tasks); with ``external`` the plant's loop alone and the recipe of the step beside it.  ``design``: the grid
+    point's (built here unless given)."""
+    plant, controller = _plant_and_controller(cfg, law, vary, design)
     sensor = sensor_model(cfg.sensor, plant.n, controller.Ts)
     loop, plan = loop_function(controller, plant, lags=lags, per_run=True, external=external is not None, sensor=sensor)
     form = None
@@ -428,6 +436,7 @@ def _kit(cfg: Config, law: str, vary: tuple, lags: int, jit: bool, spec: SweepSp
             trim=plant.trim,
             p_of_t=plant.p_of_t if controller.scheduled else None,
             lti=lti,
+            key=uuid.uuid4().hex,
         )
     # an LTI loop's affine form gives each run's stability verdict, also where the loop Function runs it (None for a
     # loop that is not exactly affine: a quantising sensor's floor, a step of the state; no Jacobian verdict then)
@@ -454,13 +463,14 @@ def _kit(cfg: Config, law: str, vary: tuple, lags: int, jit: bool, spec: SweepSp
         decimate=spec.decimate,
         batch=spec.batch,
         lti=lti,
+        key=uuid.uuid4().hex,  # a worker keeps what it builds for this kit's batches for its next task of it
     )
 
 
-def _starts(cfg: Config, law: str, vary: tuple, x0s: np.ndarray, external=None) -> np.ndarray:
+def _starts(cfg: Config, law: str, vary: tuple, x0s: np.ndarray, external=None, design=None) -> np.ndarray:
     """Each run's ``[x0; q0]`` (runs x (n + n_q)) for an ``[x0]`` grid: the controller starts at its run's state
     (``x0`` alone with an external step, which starts its own)."""
-    plant, controller = _plant_and_controller(cfg, law, vary)
+    plant, controller = _plant_and_controller(cfg, law, vary, design)
     if external is not None:  # the plant's and its actuators' states: the external step starts its own
         xa0 = plant.actuator_state()
         return np.stack([np.concatenate([x, xa0]) for x in np.asarray(x0s, dtype=float)])
@@ -475,13 +485,23 @@ def _start(x0: np.ndarray, controller, plant, sensor) -> np.ndarray:
     return np.concatenate(parts + ([sensor.start(x0)] if sensor is not None else []))
 
 
+#: Draws per task at most when the kernel's tasks go to several processes: the pool's end waits for the tasks in
+#: flight (two per worker), so a task of a fifth of a second or less (512 seed draws of 10^4 samples) keeps that
+#: wait short, and a task of 256-1024 draws costs the same per draw (measured, the kit's maps and runner kept by the
+#: process between its tasks).
+PARALLEL_TASK_DRAWS = 512
+
+
 def _task_size(kit: Kit, total: int, workers: int) -> int:
     """Draws per task: at most a batch; for the kernel at least 4 tasks per process when there are enough draws
-    (balance: its tasks cost little to start); for the loop Function as few as the batch and the processes allow
-    (each task builds and compiles its mapped loop, ~0.3 s), split evenly."""
+    (balance: its tasks cost little to start), and at most :data:`PARALLEL_TASK_DRAWS` with several processes;
+    for the loop Function as few as the batch and the processes allow (each task builds and compiles its mapped
+    loop, ~0.3 s), split evenly."""
     batch = kit.batch_size(total)
     if kit.form is not None and not kit.decimate:
         tasks = max(-(-total // batch), 4 * workers if workers > 1 else 1)
+        if workers > 1:
+            tasks = max(tasks, -(-total // PARALLEL_TASK_DRAWS))
     else:
         tasks = max(-(-total // batch), min(total, workers))
     return max(1, -(-total // tasks))
@@ -508,7 +528,8 @@ def _run(
     held = 0.0
     for pi, point in enumerate(spec.design_points()):
         cfg = _apply_design(config, point)
-        plant, _ = _plant_and_controller(cfg, "none")
+        design = design_from_config(cfg)  # once per grid point: its plant here, its laws' kits below
+        plant = true_plant_from_config(cfg, design)
         n, m, Ts = plant.n, plant.m, cfg.controller.Ts
         k = sample_count(t_final, Ts)
         check_sweep_size(spec, k)
@@ -523,8 +544,8 @@ def _run(
         drawn = draw_sharing(spec, n, m)
         total = theta.shape[0]
         for law in spec.laws:
-            kit = _kit(cfg, law, vary, lags, jit, spec, r, y_M, x0s, external)
-            starts = None if x0s is None else _starts(cfg, law, vary, x0s, external)
+            kit = _kit(cfg, law, vary, lags, jit, spec, r, y_M, x0s, external, design)
+            starts = None if x0s is None else _starts(cfg, law, vary, x0s, external, design)
             per = _task_size(kit, total, 1 if executor == "serial" else workers)
             for b0 in range(0, total, per):
                 sel = slice(b0, min(b0 + per, total))
@@ -548,22 +569,18 @@ def _run(
     results, ran = _execute(tasks, executor, workers, client, progress)
     wall = time.perf_counter() - start
     runs = []
-    for res, mt in zip(results, meta):
+    for res, mt in zip(results, meta):  # (the task's columns as lists once: 40,000 runs' records took 0.5 s so)
+        head = {"point": mt["point"], **{f"design.{k}": v for k, v in mt["design"].items()}, "law": mt["law"]}
+        thetas = mt["theta"].tolist()
+        x0s = None if mt["x0"] is None else mt["x0"].tolist()
+        trajectories = res.get("trajectories")
         for j, met in enumerate(res["metrics"]):
-            th = mt["theta"][j]
-            rec = {
-                "point": mt["point"],
-                **{f"design.{k}": v for k, v in mt["design"].items()},
-                "law": mt["law"],
-                "draw": mt["draws"][j],
-                "tau": float(th[-1]),
-                "theta": th.tolist(),
-                **met,
-            }
-            if mt["x0"] is not None:
-                rec["x0"] = mt["x0"][j].tolist()
-            if res.get("trajectories"):
-                rec["trajectory"] = res["trajectories"][j]
+            th = thetas[j]
+            rec = {**head, "draw": mt["draws"][j], "tau": th[-1], "theta": th, **met}
+            if x0s is not None:
+                rec["x0"] = x0s[j]
+            if trajectories:
+                rec["trajectory"] = trajectories[j]
             runs.append(rec)
     info = {
         "executor": ran["executor"],
@@ -832,12 +849,13 @@ def summarize(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         groups.setdefault((r["point"], r["law"]), []).append(r)
     out = []
     for (point, law), rs in sorted(groups.items()):
+        diverged = np.array([bool(r["diverged"]) for r in rs], dtype=bool)
         row = {
             "point": point,
             "law": law,
             **{k: v for k, v in rs[0].items() if k.startswith("design.")},
             "runs": len(rs),
-            "diverged": int(sum(r["diverged"] for r in rs)),
+            "diverged": int(diverged.sum()),
             # counted apart from diverged: an unstable loop may not have grown past the bounds by t_final
             "unstable": _count_unstable(rs),
             "spectral_radius_max": max(
@@ -845,7 +863,8 @@ def summarize(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             ),
         }
         for metric in ("peak_deviation", "iae_deviation", "final_error", "max_u_a"):
-            v = np.array([r[metric] for r in rs if not r["diverged"]], dtype=float)
+            # None (a run without the metric) is NaN here, dropped below with the runs' own NaN
+            v = np.array([r[metric] for r in rs], dtype=float)[~diverged]
             v = v[np.isfinite(v)]
             if v.size:
                 row[metric] = {
