@@ -1,5 +1,5 @@
 """What the commands' modules share: the session every command runs in, the case a command reads, the summary's
-lines, the operating point of check and margins, the ``--sil`` step and the ``--plot`` target."""
+lines, the operating point of check and margins and the ``--plot`` target (the ``--sil`` step: :mod:`l1sym.commands.sil`)."""
 
 from __future__ import annotations
 
@@ -10,14 +10,12 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from ..codegen.sil import SILStep
 from ..config import Config, default_config, load_config
-from ..errors import ConfigError
 from ..io.files import Outputs  # orjson loaded with the command's module, under the start-up signal handlers
 from ..io.plots import plot_format
 from ..threads import single_blas
 
-__all__ = ["session", "say", "load_case", "operating_point", "sil_step", "plot_target"]
+__all__ = ["session", "say", "load_case", "operating_point", "plot_target"]
 
 
 @contextmanager
@@ -47,15 +45,6 @@ def operating_point(args) -> dict:
     """The operating-point options of check and margins (``--at-state`` as an array: the parser gives floats)."""
     x = None if args.at_state is None else np.array(args.at_state, dtype=float)
     return {"at": args.at, "nominal": args.nominal, "t": args.at_time, "x": x, "allow_jump": args.allow_jump}
-
-
-def sil_step(args) -> SILStep | None:
-    """The generated C to step (``--sil``, in ``--real``), or None; ``--real`` alone is refused."""
-    if args.sil:
-        return SILStep(args.real or "double")
-    if args.real is not None:
-        raise ConfigError("--real is the floating type of the --sil build: give --sil with it")
-    return None
 
 
 def plot_target(path):

@@ -19,7 +19,8 @@ from ..io.text import format_simulation
 from ..plant.sampling import sample_count
 from ..simulate.closed_loop import MAX_RESULT_BYTES, RESULT_ROWS, check_run_size, result_bytes, simulate_config
 from ..simulate.sweep import desired_for_run
-from .common import load_case, plot_target, say, session, sil_step
+from .common import load_case, plot_target, say, session
+from .sil import sil_step
 
 __all__ = ["handle", "session"]  # session: what l1sym.cli.main runs the command in (commands.common)
 

@@ -11,7 +11,8 @@ from ..io.plots import plot_sweep
 from ..io.results import sweep_record
 from ..io.text import format_sweep
 from ..simulate.sweep import run_sweep, write_csv
-from .common import load_case, plot_target, say, session, sil_step
+from .common import load_case, plot_target, say, session
+from .sil import sil_step
 
 __all__ = ["handle", "session"]  # session: what l1sym.cli.main runs the command in (commands.common)
 

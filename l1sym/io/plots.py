@@ -13,8 +13,8 @@ import numpy as np
 
 from ..analysis.allmargin import freqresp, frequency_grid
 from ..analysis.margins import as_engine_loop
+from ..choices import METRICS
 from ..errors import OutputError
-from ..tune.metrics import METRICS
 from ..zeros import circle_side
 from .files import Outputs
 from .text import is_estimate

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -35,6 +34,7 @@ from ..analysis.assumptions import assumption_2
 from ..analysis.check import l1_condition
 from ..analysis.linearize import linearize_config
 from ..analysis.margins import margins_config
+from ..choices import METRICS, Metric
 from ..design.build import design_from_config
 from ..errors import L1symError
 from ..plant.true_plant import true_plant_from_config
@@ -43,76 +43,6 @@ from ..threads import single_blas
 from ..tolerances import UNIT_CIRCLE_TOL
 
 __all__ = ["Metric", "METRICS", "objective_names", "margin_value", "noise_rms", "analysis_task", "needs"]
-
-
-@dataclass(frozen=True)
-class Metric:
-    """One entry of :data:`METRICS`."""
-
-    name: str
-    source: str
-    """``simulation`` (the sweep), ``margins``, ``noise``, ``l1`` or ``stability``."""
-    better: str
-    """``min`` or ``max`` (a condition: ``holds``)."""
-    unit: str
-    doc: str
-    condition: bool = False
-    smooth: bool = False
-    """Differentiable through the parametric loop's graph (:mod:`l1sym.tune.parametric`) at an isolated maximiser;
-    a metric that is not is refined by a derivative-free method."""
-    not_smooth_why: str = ""
-    lowest: float | None = None
-    """The least value the metric takes wherever it is defined (``None``: no such floor is claimed); a requirement
-    below it is refused (``min``: it could not bind, ``max``: it could never hold)."""
-
-
-METRICS: dict[str, Metric] = {
-    m.name: m
-    for m in (
-        Metric(
-            "peak_error", "simulation", "min", "", "peak |y - y_M| of the config's scenario", smooth=True, lowest=0.0
-        ),
-        Metric(
-            "delay_margin_s",
-            "margins",
-            "max",
-            "s",
-            "the exact delay margin of the sampled-data loop",
-            lowest=0.0,
-            not_smooth_why="the exact delay margin is the first of a search over delay lines (its whole-sample part "
-            "jumps), not an expression of the graph",
-        ),
-        Metric("gain_margin_db", "margins", "max", "dB", "the upper gain margin", smooth=True, lowest=0.0),
-        Metric(
-            "phase_margin_deg",
-            "margins",
-            "max",
-            "deg",
-            "the phase margin",
-            not_smooth_why="the phase margin is the least over gain crossovers, which appear and vanish",
-        ),
-        Metric("disk_margin", "margins", "max", "", "the balanced disk margin alpha", smooth=True, lowest=0.0),
-        Metric("u_a_noise_rms", "noise", "min", "", "RMS of u_a from white sensor noise", smooth=True, lowest=0.0),
-        Metric(
-            "l1_norm_margin",
-            "l1",
-            "max",
-            "",
-            "K_max of the L1-norm condition",
-            not_smooth_why="an L1 norm is an integral of |impulse response| computed outside the graph",
-        ),
-        Metric(
-            "l1_norm_condition",
-            "l1",
-            "holds",
-            "",
-            "the L1-norm condition holds",
-            condition=True,
-            not_smooth_why="a condition (true or false) has no derivative",
-        ),
-        Metric("spectral_radius", "stability", "min", "", "the closed loop's spectral radius", smooth=True, lowest=0.0),
-    )
-}
 
 
 def objective_names() -> tuple[str, ...]:
