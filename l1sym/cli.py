@@ -88,7 +88,7 @@ FLAGS = {
         "connect_timeout": "--connect-timeout",
     },
     "tune": {"executor": "--executor", "workers": "--workers", "scheduler": "--scheduler"},
-    "report": {"out_dir": "--out", "analysis_dir": "--analysis", "only": "--only"},
+    "report": {"out_dir": "--out", "analysis_dir": "--analysis", "only": "--only", "workers": "--workers"},
 }
 
 
@@ -486,6 +486,12 @@ def _add_report(sub) -> None:
         "--full",
         action="store_true",
         help="the studies' long versions (finer grids, longer runs; default: each study within 60 s)",
+    )
+    rep.add_argument(
+        "--workers",
+        type=_count(1),
+        help="studies run at once, each in its own process, the longest of the last run first (default: the "
+        "number of cores; 1: one after the other in this process)",
     )
     _cache_arg(rep)
 

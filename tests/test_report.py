@@ -69,7 +69,7 @@ def test_report_prints_progress_and_wrote_lines_as_it_goes_and_writes_the_index(
     out = tmp_path / "reports"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}  # this checkout's l1sym, run from elsewhere
     proc = subprocess.run(
-        [sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", str(out)],
+        [sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", str(out), "--workers", "1"],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -108,6 +108,51 @@ def test_report_prints_progress_and_wrote_lines_as_it_goes_and_writes_the_index(
     )
     assert proc.returncode == 0 and "# Study beta (full)" in (out / "beta.md").read_text()
     assert "Study alpha" in (out / "README.md").read_text()  # the index keeps the reports already there
+
+
+def test_report_runs_the_studies_on_processes_the_longest_of_the_last_run_first(tmp_path):
+    """Issue 28: with more than one worker each study runs in a process of its own; a study's ``[k/N]`` line comes
+    when it starts (a process is free), its ``made`` lines before its ``done`` line, the ``wrote`` lines at the
+    commit; the next run starts the study that took longest first (its time kept in the cache folder), and a study's
+    ``progress`` is off (two bars on one terminal)."""
+    studies = tmp_path / "analysis"
+    studies.mkdir()
+    for name, wait in (("alpha", 0.0), ("beta", 1.5), ("gamma", 0.0)):
+        (studies / f"{name}.py").write_text(
+            f'"""Study {name}."""\nimport os, time\nfrom pathlib import Path\n\n\n'
+            "def run(out_dir, progress=True, full=False):\n"
+            f"    time.sleep({wait})\n"
+            f"    (Path(out_dir) / '{name}.png').write_bytes(b'png')\n"
+            f"    p = Path(out_dir) / '{name}.md'\n"
+            f"    p.write_text('# Study {name}\\n\\n**Headline.** pid ' + str(os.getpid()) + ' progress ' + str(progress))\n"
+            "    return p\n"
+        )
+    out = tmp_path / "reports"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    env.pop("L1SYM_CACHE_DIR", None)
+    argv = [sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", str(out)]
+    runs = []
+    for _ in range(2):
+        proc = subprocess.run([*argv, "--workers", "2"], cwd=tmp_path, capture_output=True, text=True, env=env)
+        assert proc.returncode == 0, proc.stderr
+        runs.append(proc.stdout.splitlines())
+    first, second = runs
+    assert first[0] == "3 studies on 2 processes, the longest of the last run first"
+    assert [ln.split(":")[0] for ln in first if ln.startswith("[") and not ln.endswith(" s)")] == [
+        "[1/3] alpha",
+        "[2/3] beta",
+        "[3/3] gamma",
+    ]  # nothing timed yet: the order found
+    assert [ln.split(":")[0] for ln in second if ln.startswith("[") and not ln.endswith(" s)")][0] == "[1/3] beta"
+    for lines in runs:
+        for name in ("alpha", "beta", "gamma"):
+            done = next(i for i, ln in enumerate(lines) if ln.startswith("[") and f"] {name}: done in " in ln)
+            assert lines.index(f"  made {out / (name + '.png')}") < done
+            assert lines.index(f"  wrote {out / (name + '.png')}") > done
+        assert lines[-1] == f"  wrote {out / 'README.md'}"
+    pids = {(out / f"{n}.md").read_text().split("pid ")[1].split()[0] for n in ("alpha", "beta", "gamma")}
+    assert str(os.getpid()) not in pids and 1 <= len(pids) <= 2  # two processes, each reused
+    assert all((out / f"{n}.md").read_text().endswith("progress False") for n in ("alpha", "beta", "gamma"))
 
 
 def _study(folder: Path, name: str, body: str) -> None:

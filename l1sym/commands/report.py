@@ -15,5 +15,14 @@ def handle(args, out) -> int:
     def log(line):
         say(line)
 
-    run_studies(args.analysis, args.out, args.only or (), bench=args.bench, full=args.full, log=log, outputs=out)
+    run_studies(
+        args.analysis,
+        args.out,
+        args.only or (),
+        bench=args.bench,
+        full=args.full,
+        log=log,
+        outputs=out,
+        workers=args.workers,
+    )
     return EXIT_OK

@@ -5,10 +5,15 @@ helpers the studies share (tables, the machine line).
 from __future__ import annotations
 
 import importlib.util
+import inspect
+import json
+import multiprocessing as mp
+import multiprocessing.connection
 import os
 import platform
 import re
 import shutil
+import signal
 import stat
 import tempfile
 import threading
@@ -87,14 +92,16 @@ class _Watcher:
         self.shown_as, self.verb = shown_as or (lambda f: f), verb
         self.seen = _snapshot(out_dir)
         self.stop_event = threading.Event()
+        self.lock = threading.Lock()
         self.thread = threading.Thread(target=self._loop, daemon=True)
 
     def poll(self) -> None:
-        now = _snapshot(self.out_dir)
-        for f in sorted(now):
-            if self.seen.get(f) != now[f]:
-                self.log(f"  {self.verb} {self.shown_as(f)}")
-        self.seen = now
+        with self.lock:  # the thread's poll and the parallel runner's (before a study's done line)
+            now = _snapshot(self.out_dir)
+            for f in sorted(now):
+                if self.seen.get(f) != now[f]:
+                    self.log(f"  {self.verb} {self.shown_as(f)}")
+            self.seen = now
 
     def _loop(self) -> None:
         while not self.stop_event.wait(self.period):
@@ -274,6 +281,7 @@ def run_studies(
     full: bool = False,
     log=None,
     outputs: Outputs | None = None,
+    workers: int | None = None,
 ) -> list[Path]:
     """Run every study of ``analysis_dir`` (or those named in ``only``) into ``out_dir`` (benchmarks in
     sub-folders only with ``bench`` or by name), then write the index ``out_dir/README.md``.
@@ -293,6 +301,11 @@ def run_studies(
         each file written); default: silent
     outputs : the caller's transaction (the command line's): the files are added to it, and committed by the
         caller (no ``wrote`` lines then); default: committed here
+    workers : studies run at once, each in a process of its own (spawned; one BLAS thread each), the longest in
+        the last run first (their times kept in l1sym's cache folder, ``report-times.json``; a study not timed
+        yet before those that were); a study is started only when a process is free, so its ``[k/N]`` line says
+        it started.  Default: the number of cores, at most the number of studies; 1: every study in this
+        process, one after the other, in the order found
 
     Returns
     -------
@@ -315,7 +328,12 @@ def run_studies(
     with Outputs() if outputs is None else nullcontext(outputs) as txn:
         stage = Path(tempfile.mkdtemp(dir=base, prefix=f".{out.name or 'reports'}.", suffix=TEMP_SUFFIX))
         try:
-            written, timings = _run_staged(studies, analysis_dir, stage, out, full, log)
+            if workers is None:
+                workers = min(os.cpu_count() or 1, len(studies))
+            if workers > 1 and len(studies) > 1:
+                written, timings = _run_parallel(studies, analysis_dir, stage, out, full, log, workers)
+            else:
+                written, timings = _run_staged(studies, analysis_dir, stage, out, full, log)
             index = index_text(out, timings, staged=stage)
             _stage_outputs(stage, out_dir, txn)
         finally:
@@ -330,6 +348,7 @@ def run_studies(
 def _run_staged(studies: list[Path], analysis_dir: Path, stage: Path, out: Path, full: bool, log):
     """Run each study into ``stage`` with its progress lines; returns (the reports, their times in s)."""
     written, timings, start_all = [], {}, time.perf_counter()
+    kept: dict[str, float] = {}
     for k, script in enumerate(studies, 1):
         module = _load_study(script)
         is_bench = script.parent != analysis_dir
@@ -338,9 +357,178 @@ def _run_staged(studies: list[Path], analysis_dir: Path, stage: Path, out: Path,
         with _Watcher(stage, log, shown_as=lambda f: out / f.relative_to(stage), verb="made"):
             md = Path(module.run(stage) if is_bench else module.run(stage, full=full))
         timings[md.name] = time.perf_counter() - start
+        kept[_study_key(script)] = timings[md.name]
         written.append(md)
         log(
             f"[{k}/{len(studies)}] {script.stem}: done in {timings[md.name]:.1f} s "
             f"(elapsed {time.perf_counter() - start_all:.1f} s)"
         )
+    _keep_times(kept)
     return written, timings
+
+
+#: The studies' times of the last run (s, by study file), in l1sym's cache folder (not read nor written with
+#: ``--no-cache``): the parallel report starts the longest first.
+TIMES_FILE = "report-times.json"
+
+
+def _times_path() -> Path | None:
+    try:
+        from ..simulate.cache import cache_dir, cache_enabled
+
+        return cache_dir() / TIMES_FILE if cache_enabled() else None  # --no-cache: the order found
+    except Exception:  # noqa: BLE001  # no cache folder (not writable, ...): no order from the last run
+        return None
+
+
+def _last_times() -> dict[str, float]:
+    path = _times_path()
+    try:
+        data = json.loads(path.read_text(encoding="utf-8")) if path is not None else {}
+    except (OSError, ValueError):
+        return {}
+    return {str(k): float(v) for k, v in data.items() if isinstance(v, (int, float))} if isinstance(data, dict) else {}
+
+
+def _keep_times(times: dict[str, float]) -> None:
+    """The studies' times merged into :data:`TIMES_FILE` (best effort: a cache that cannot be written only loses
+    the order)."""
+    path = _times_path()
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, json.dumps({**_last_times(), **times}, indent=1, sort_keys=True))
+    except (OSError, OutputError):
+        pass
+
+
+def _study_key(script: Path) -> str:
+    return str(Path(os.path.realpath(script)))
+
+
+def _study_worker(stage: str, full: bool, parent: int, conn) -> None:
+    """A process of :func:`_run_parallel`: runs the studies it is sent (``(script, is_bench)``, one at a time;
+    ``None``: stop) into ``stage``; SIGINT left to the parent (it stops every study), killed with its parent
+    (Linux), one BLAS thread.  Sends ``("ok", report, seconds)`` or ``("error", exception)`` per study."""
+    from ..simulate.sweep import _worker_start  # the sweep workers' start-up: the same signals and BLAS rule
+    from ..threads import single_blas
+
+    _worker_start(parent)
+    while True:
+        try:
+            job = conn.recv()
+        except EOFError:  # the parent is gone
+            return
+        if job is None:
+            return
+        script, is_bench = job
+        try:
+            module = _load_study(Path(script))
+            kwargs: dict[str, Any] = {} if is_bench else {"full": full}
+            if not is_bench and "progress" in inspect.signature(module.run).parameters:
+                kwargs["progress"] = False  # two studies' bars on one terminal would overwrite each other
+            with single_blas():
+                start = time.perf_counter()
+                md = module.run(Path(stage), **kwargs)
+                took = time.perf_counter() - start
+            conn.send(("ok", str(md), took))
+        except BaseException as exc:  # noqa: BLE001  # every failure goes to the parent, which stops the report
+            try:
+                conn.send(("error", exc))
+            except Exception:  # noqa: BLE001  # an exception that does not pickle: its type and text
+                conn.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+            return
+
+
+def _run_parallel(studies: list[Path], analysis_dir: Path, stage: Path, out: Path, full: bool, log, workers: int):
+    """:func:`_run_staged` on ``workers`` processes: the longest study of the last run first, a study sent to a
+    process when it is free (its ``[k/N]`` line then); the first failure (or an interrupt) stops every study and is
+    raised."""
+    last = _last_times()
+    known = [s for s in studies if _study_key(s) in last]
+    order = [s for s in studies if _study_key(s) not in last] + sorted(known, key=lambda s: -last[_study_key(s)])
+    modules = {s: _load_study(s) for s in order}  # a study that is not Python is refused before any runs
+    n = len(order)
+    workers = min(workers, n)
+    log(f"{n} studies on {workers} processes, the longest of the last run first")
+    ctx = mp.get_context("spawn")
+    queue = list(order)
+    procs: list[tuple[Any, Any]] = []  # (process, connection)
+    busy: dict[Any, tuple[Path, int]] = {}  # connection -> (study, k)
+    results: dict[Path, tuple[Path, float]] = {}
+    start_all = time.perf_counter()
+    started = 0
+    try:
+        with _Watcher(stage, log, shown_as=lambda f: out / f.relative_to(stage), verb="made") as watcher:
+            procs = [_spawn(ctx, stage, full) for _ in range(workers)]
+            idle = [conn for _, conn in procs]
+            while queue or busy:
+                while queue and idle:
+                    script, conn = queue.pop(0), idle.pop(0)
+                    started += 1
+                    is_bench = script.parent != analysis_dir
+                    log(
+                        f"[{started}/{n}] {script.stem}{' (benchmark)' if is_bench else ''}: "
+                        f"{_first_doc_line(modules[script])} ..."
+                    )
+                    conn.send((str(script), is_bench))
+                    busy[conn] = (script, started)
+                for conn in mp.connection.wait(list(busy)):
+                    script, k = busy.pop(conn)
+                    try:
+                        msg = conn.recv()
+                    except EOFError:
+                        raise RuntimeError(
+                            f"study {script.stem}: its process ended without a result (killed, e.g. by the "
+                            "out-of-memory killer?)"
+                        ) from None
+                    if msg[0] == "error":
+                        raise msg[1]
+                    md, took = Path(msg[1]), msg[2]
+                    results[script] = (md, took)
+                    idle.append(conn)
+                    watcher.poll()  # the study's files made before its done line
+                    log(
+                        f"[{k}/{n}] {script.stem}: done in {took:.1f} s (elapsed {time.perf_counter() - start_all:.1f} s)"
+                    )
+            for _, conn in procs:
+                conn.send(None)
+            for proc, _ in procs:
+                proc.join()
+    except BaseException:  # the other studies stopped now (and gone before the private folder is removed)
+        for proc, _ in procs:
+            proc.terminate()
+        for proc, _ in procs:
+            proc.join()
+        raise
+    finally:
+        for _, conn in procs:
+            conn.close()
+    _keep_times({_study_key(s): results[s][1] for s in order})
+    written = [results[s][0] for s in studies]  # the reports in the order found
+    timings = {results[s][0].name: results[s][1] for s in studies}
+    return written, timings
+
+
+def _spawn(ctx, stage: Path, full: bool):
+    """A study process started (SIGINT blocked while it spawns, as the sweep's workers are: a Ctrl-C then reaches
+    this process, held until the mask is restored, and the child ignores it from its first import of l1sym)."""
+    from .._startup import WORKER_ENV
+
+    here, there = ctx.Pipe()
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if hasattr(signal, "pthread_sigmask") else None
+    marked = os.environ.get(WORKER_ENV)
+    try:
+        os.environ[WORKER_ENV] = str(os.getpid())
+        proc = ctx.Process(target=_study_worker, args=(str(stage), full, os.getpid(), there), name="l1sym-report")
+        proc.start()
+    finally:
+        if marked is None:
+            os.environ.pop(WORKER_ENV, None)
+        else:
+            os.environ[WORKER_ENV] = marked
+        if held is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+    there.close()
+    return proc, here
