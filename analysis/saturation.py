@@ -30,6 +30,7 @@ from l1sym.io.files import write_text_atomic
 from l1sym.io.plots import pyplot, save_figure
 from l1sym.io.report import machine_line, markdown_table
 from l1sym.plant.true_plant import true_plant_from_config
+from l1sym.simulate import run_cache
 from l1sym.simulate.closed_loop import simulate_loop
 from l1sym.step.builder import controller_from_config
 
@@ -42,6 +43,30 @@ BEYOND = (2.0, 5.0)
 #: Recovered: after the pulse every output stays within this fraction of its peak over the run.
 RECOVERED = 0.05
 DEG = np.pi / 180.0
+
+
+#: The runs and designs of this study by the config's content (:func:`l1sym.simulate.run_cache.key`): the threshold's
+#: runs are asked for again by the noise section, the designs by every run's command (emptied by :func:`run`).
+_MEMO: dict[tuple[str, str], object] = {}
+
+
+def _memo(kind: str, cfg, make):
+    key = run_cache.key(cfg, None)
+    if key is None:
+        return make(cfg)
+    if (kind, key) not in _MEMO:
+        _MEMO[kind, key] = make(cfg)
+    return _MEMO[kind, key]
+
+
+def _simulate(cfg):
+    """``simulate_config(cfg)``, once per config's content in a run of the study (a run is deterministic: the
+    sensor noise is seeded)."""
+    return _memo("run", cfg, simulate_config)
+
+
+def _design(cfg):
+    return _memo("design", cfg, design_from_config)
 
 
 def cases() -> dict[str, dict]:
@@ -99,7 +124,7 @@ def _config(case: dict, law: str, a: float, *, limits: bool = True, actuator: bo
 
 def _command(cfg, run) -> np.ndarray:
     """The command into the actuators at the samples, ``u_c = -k_x x + K_r r + u_a`` (k_x = 0 for an A_m case)."""
-    d = design_from_config(cfg).nominal
+    d = _design(cfg).nominal
     k_x = np.zeros((d.m, d.n)) if d.k_x is None else np.asarray(d.k_x)
     return run.u_a + run.r @ np.asarray(d.K_r).T - run.x @ k_x.T
 
@@ -133,7 +158,7 @@ def _threshold(case: dict, law: str) -> dict:
     """The pulse size at which a limit is first reached: from the run without limits (linear in a), checked by
     runs with them at 0.98 and 1.02 of it."""
     cfg1 = _config(case, law, 1.0, limits=False)
-    run = simulate_config(cfg1)
+    run = _simulate(cfg1)
     act = cfg1.actuator
     m = cfg1.plant.m
     full = _config(case, law, 1.0)
@@ -147,7 +172,7 @@ def _threshold(case: dict, law: str) -> dict:
     check = {}
     for k in (0.98, 1.02):
         cfg = _config(case, law, k * a)
-        use = _limit_use(cfg, simulate_config(cfg), case)
+        use = _limit_use(cfg, _simulate(cfg), case)
         check[k] = bool(np.any(use["position"]) or np.any(use["rate_on"]))
     return {"a": a, "first": "rate" if rat < pos else "position", "pos": float(pos), "rate": float(rat), "check": check}
 
@@ -369,8 +394,8 @@ def noise_threshold(case: dict, law: str, std) -> dict:
     the command with noise is ``a u_c(a = 1, no noise) + u_c(a = 0, noise)`` (likewise the rate); the smallest
     root, checked by runs with the limits at 0.98 and 1.02 of it.  0 when the noise alone reaches a limit."""
     cfg1 = _config(case, law, 1.0, limits=False)
-    clean = simulate_config(cfg1)
-    noise_only = simulate_config(_noisy(_config(case, law, 0.0, limits=False), std))
+    clean = _simulate(cfg1)
+    noise_only = _simulate(_noisy(_config(case, law, 0.0, limits=False), std))
     m = cfg1.plant.m
     full = _config(case, law, 1.0)
     lim = full.actuator.per_input("limits", m)
@@ -385,7 +410,7 @@ def noise_threshold(case: dict, law: str, std) -> dict:
     check = {}
     for k in (0.98, 1.02):
         cfg = _noisy(_config(case, law, k * a), std)
-        use = _limit_use(cfg, simulate_config(cfg), case)
+        use = _limit_use(cfg, _simulate(cfg), case)
         check[k] = bool(np.any(use["position"]) or np.any(use["rate_on"]))
     return {"a": a, "check": check, "alone": False}
 
@@ -400,7 +425,7 @@ def noise_rows(case_name: str, case: dict, grade: str, std, *, threshold: bool) 
     rows = []
     for law in LAWS:
         cfg = _noisy(_config(case, law, 0.0), std)
-        run = simulate_config(cfg)
+        run = _simulate(cfg)
         use = _limit_use(cfg, run, case)
         pred = noise_prediction(_config(case, law, 0.0), law, std)
         row = {
@@ -736,6 +761,7 @@ def run(out_dir: Path, progress: bool = True, full: bool = False) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
+    _MEMO.clear()
     rows_t, rows_r, rows_m = [], [], []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -759,7 +785,7 @@ def run(out_dir: Path, progress: bool = True, full: bool = False) -> Path:
                 )
                 for k in BEYOND:
                     cfg = _config(case, law, k * a)
-                    r = simulate_config(cfg)
+                    r = _simulate(cfg)
                     use = _limit_use(cfg, r, case)
                     ok, when = _recovery(r, PULSE[1])
                     on = float(np.mean(np.any(use["position"], axis=1))) * cfg.simulation.t_final
