@@ -407,6 +407,17 @@ def _study_key(script: Path) -> str:
     return str(Path(os.path.realpath(script)))
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children waited for (a study's own process pool), user and system:
+    what a study costs on a machine that others share."""
+    try:
+        import resource
+    except ImportError:  # not a Unix: this process only
+        return time.process_time()
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _study_worker(stage: str, full: bool, parent: int, conn) -> None:
     """A process of :func:`_run_parallel`: runs the studies it is sent (``(script, is_bench)``, one at a time;
     ``None``: stop) into ``stage``; SIGINT left to the parent (it stops every study), killed with its parent
@@ -429,10 +440,10 @@ def _study_worker(stage: str, full: bool, parent: int, conn) -> None:
             if not is_bench and "progress" in inspect.signature(module.run).parameters:
                 kwargs["progress"] = False  # two studies' bars on one terminal would overwrite each other
             with single_blas():
-                start = time.perf_counter()
+                start, cpu = time.perf_counter(), _cpu_s()
                 md = module.run(Path(stage), **kwargs)
-                took = time.perf_counter() - start
-            conn.send(("ok", str(md), took))
+                took, cpu = time.perf_counter() - start, _cpu_s() - cpu
+            conn.send(("ok", str(md), took, cpu))
         except BaseException as exc:  # noqa: BLE001  # every failure goes to the parent, which stops the report
             try:
                 conn.send(("error", exc))
@@ -485,12 +496,13 @@ def _run_parallel(studies: list[Path], analysis_dir: Path, stage: Path, out: Pat
                         ) from None
                     if msg[0] == "error":
                         raise msg[1]
-                    md, took = Path(msg[1]), msg[2]
+                    md, took, cpu = Path(msg[1]), msg[2], msg[3]
                     results[script] = (md, took)
                     idle.append(conn)
                     watcher.poll()  # the study's files made before its done line
                     log(
-                        f"[{k}/{n}] {script.stem}: done in {took:.1f} s (elapsed {time.perf_counter() - start_all:.1f} s)"
+                        f"[{k}/{n}] {script.stem}: done in {took:.1f} s (CPU {cpu:.1f} s; elapsed "
+                        f"{time.perf_counter() - start_all:.1f} s)"
                     )
             for _, conn in procs:
                 conn.send(None)
