@@ -353,15 +353,15 @@ def _run_staged(studies: list[Path], analysis_dir: Path, stage: Path, out: Path,
         module = _load_study(script)
         is_bench = script.parent != analysis_dir
         log(f"[{k}/{len(studies)}] {script.stem}{' (benchmark)' if is_bench else ''}: {_first_doc_line(module)} ...")
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), _cpu_s()
         with _Watcher(stage, log, shown_as=lambda f: out / f.relative_to(stage), verb="made"):
             md = Path(module.run(stage) if is_bench else module.run(stage, full=full))
-        timings[md.name] = time.perf_counter() - start
+        timings[md.name], cpu = time.perf_counter() - start, _cpu_s() - cpu
         kept[_study_key(script)] = timings[md.name]
         written.append(md)
         log(
             f"[{k}/{len(studies)}] {script.stem}: done in {timings[md.name]:.1f} s "
-            f"(elapsed {time.perf_counter() - start_all:.1f} s)"
+            f"(CPU {cpu:.1f} s; elapsed {time.perf_counter() - start_all:.1f} s)"
         )
     _keep_times(kept)
     return written, timings
