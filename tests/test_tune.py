@@ -548,3 +548,57 @@ def test_the_readme_tune_spec_is_examples_tune_toml_and_reads():
     spec = load_tune_spec(root / "examples" / "tune.toml", n=default_config().plant.n)
     assert spec.laws == ("original", "dcgain") and spec.objective == "peak_error"
     assert sorted(q.text() for q in spec.requirements) == ["delay_margin_s >= 0.03", "gain_margin_db >= 6"]
+
+
+def test_a_second_front_over_the_same_points_evaluates_nothing_twice_and_finds_the_same():
+    """Issue 28: the evaluations a process made are kept by the point's config content (l1sym.tune.search._MEMO): a
+    front of another margin over the same global design simulates and analyses none of those points again (one
+    ``margins`` call gives every margin), and its result is the one found with nothing kept."""
+    from l1sym.tune import search
+    from l1sym.tune.search import tune_front
+
+    cfg = default_config().replace(simulation={"t_final": 2.0})
+
+    def spec(requirement):
+        return tune_spec_from_dict(
+            {
+                "laws": ["dcgain"],
+                "vary": {"omega_matched": [5.0, 200.0], "omega_unmatched": [5.0, 200.0]},
+                "objective": {"minimise": "peak_error"},
+                "subject_to": {requirement: {"min": 0.0}},
+                "search": {"points": 4, "evaluations": 2, "seed": 1, "method": "derivative-free"},
+            },
+            n=2,
+        )
+
+    def front():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out = tune_front(cfg, spec("disk_margin"), "disk_margin", [1.5], executor="serial", progress=False)
+        return [(x, r.as_dict(spec("disk_margin"))) for x, r in out["dcgain"]]
+
+    search._MEMO.clear()
+    alone = front()
+    search._MEMO.clear()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        tune_front(cfg, spec("delay_margin_s"), "delay_margin_s", [0.01], executor="serial", progress=False)
+    kept = dict(search._MEMO)
+    calls = []
+    real = search.run_tasks
+
+    def counting(tasks, *args, **kwargs):
+        calls.extend(t["config"] for t in tasks)
+        return real(tasks, *args, **kwargs)
+
+    search.run_tasks = counting
+    try:
+        again = front()
+    finally:
+        search.run_tasks = real
+    assert again == alone
+    design = search._design(spec("disk_margin"))
+    analysed = {search._memo_key("peak_error", c, "dcgain") for c in calls}
+    for p in design:  # the global stage's points: kept from the first front, not analysed again
+        k = search._memo_key("peak_error", apply_point(cfg, p, spec("disk_margin").variables), "dcgain")
+        assert k in kept and k not in analysed

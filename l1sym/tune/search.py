@@ -261,6 +261,42 @@ def _design(spec: TuneSpec) -> list[dict[str, float]]:
 # -- evaluation ---------------------------------------------------------------------------------------------
 
 
+#: Evaluations this process made (``peak_error`` of a point, the analyses of a point), by the point's config
+#: content (:func:`l1sym.simulate.run_cache.key`) and what else decides them: a second front over the same
+#: points (another limit, another margin) evaluates nothing twice.  Every entry is a deterministic computation's
+#: result; the oldest go first beyond :data:`MEMO_ENTRIES`.
+_MEMO: dict[tuple, Any] = {}
+MEMO_ENTRIES = 20_000
+
+
+def _memo_key(kind: str, config, law: str, *rest) -> tuple | None:
+    from ..simulate.run_cache import key
+
+    k = key(config, law)
+    return None if k is None else (kind, k, *(repr(r) for r in rest))
+
+
+def _remember(key: tuple, value: Any) -> None:
+    _MEMO[key] = value
+    while len(_MEMO) > MEMO_ENTRIES:
+        del _MEMO[next(iter(_MEMO))]
+
+
+def _only(res: dict[str, Any], analyses: list[str]) -> dict[str, Any]:
+    """A copy of an analysis result with the values :func:`~l1sym.tune.metrics.analysis_task` gives when asked
+    for ``analyses`` only (the same keys in the same order)."""
+    values = res["values"]
+    order = ["spectral_radius"] + [m for m in analyses if METRICS[m].source == "margins"]
+    if "u_a_noise_rms" in analyses:
+        order.append("u_a_noise_rms")
+    if any(METRICS[m].source == "l1" for m in analyses):
+        order += ["l1_norm_margin", "l1_norm_condition"]
+    detail = dict(res["detail"])
+    if not any(METRICS[m].source == "l1" for m in analyses):
+        detail.pop("l1_evidence", None)
+    return {**res, "values": {k: values[k] for k in order if k in values}, "detail": detail}
+
+
 class _Evaluator:
     """Evaluates points (batches through the sweep machinery, or one at a time for the local stage), feasibility
     against the spec's requirements, every evaluation kept in the path."""
@@ -303,43 +339,9 @@ class _Evaluator:
         if todo:
             executor = self.executor if len(todo) > 1 else "serial"  # one point: no pool to start
             if "simulation" in self.sources:
-                sweep = SweepSpec(
-                    laws=(law,), points=tuple(_sweep_point(self.config, e.point, self.spec.variables) for _, e in todo)
-                )
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    res = run_sweep(
-                        self.config,
-                        sweep,
-                        executor=executor,
-                        workers=self.workers,
-                        scheduler=self.scheduler,
-                        progress=self.progress and len(todo) > 1,
-                    )
-                for run in res.runs:
-                    e = todo[run["point"]][1]
-                    e.values["peak_error"] = math.inf if run["diverged"] else float(run["peak_deviation"])
+                self._simulations(law, [e for _, e in todo], executor)
             analyses = [m for m in self.spec.metrics if METRICS[m].source != "simulation"]
-            tasks = [
-                {
-                    "config": apply_point(self.config, e.point, self.spec.variables),
-                    "law": law,
-                    "metrics": analyses,
-                    "loop_break": self.spec.loop_break,
-                    "sensor_noise": self.spec.sensor_noise,
-                    "index": j,
-                }
-                for j, (_, e) in enumerate(todo)
-            ]
-            results = run_tasks(
-                tasks,
-                analysis_task,
-                executor=executor,
-                workers=self.workers,
-                scheduler=self.scheduler,
-                progress=self.progress and len(tasks) > 1,
-                desc=f"tune {law}: analyses",
-            )
+            results = self._analyses(law, [e for _, e in todo], analyses, executor)
             for (_, e), res in zip(todo, results):
                 e.values.update(res["values"])
                 e.stable = res["stable"]
@@ -355,6 +357,85 @@ class _Evaluator:
                 self.path.append(e)
                 self.count += 1
         return done
+
+    def _simulations(self, law: str, todo: list[Evaluation], executor: str) -> None:
+        """``peak_error`` of each evaluation: from :data:`_MEMO` where this process simulated the point before
+        (another front, another limit's spec), the rest in one sweep."""
+        keys = [_memo_key("peak_error", apply_point(self.config, e.point, self.spec.variables), law) for e in todo]
+        miss = [(e, k) for e, k in zip(todo, keys) if k is None or k not in _MEMO]
+        if miss:
+            sweep = SweepSpec(
+                laws=(law,), points=tuple(_sweep_point(self.config, e.point, self.spec.variables) for e, _ in miss)
+            )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = run_sweep(
+                    self.config,
+                    sweep,
+                    executor=executor if len(miss) > 1 else "serial",
+                    workers=self.workers,
+                    scheduler=self.scheduler,
+                    progress=self.progress and len(miss) > 1,
+                )
+            for run in res.runs:
+                e, k = miss[run["point"]]
+                value = math.inf if run["diverged"] else float(run["peak_deviation"])
+                if k is not None:
+                    _remember(k, value)
+                e.values["peak_error"] = value
+        for e, k in zip(todo, keys):
+            if "peak_error" not in e.values:
+                e.values["peak_error"] = _MEMO[k]
+
+    def _analyses(self, law: str, todo: list[Evaluation], analyses: list[str], executor: str) -> list[dict[str, Any]]:
+        """:func:`~l1sym.tune.metrics.analysis_task`'s result for each evaluation: from :data:`_MEMO` where this
+        process analysed the point before, the rest as one set of tasks on the sweep's executor.  A task computes
+        every margin when it computes one (one ``margins`` call gives them all), so a front of another margin at the
+        same points finds them; each result keeps only the metrics asked for, in the order asked."""
+        wanted = list(analyses)
+        if any(METRICS[m].source == "margins" for m in wanted):
+            wanted += [m for m, d in METRICS.items() if d.source == "margins" and m not in wanted]
+        keys = [
+            _memo_key(
+                "analyses",
+                apply_point(self.config, e.point, self.spec.variables),
+                law,
+                self.spec.loop_break,
+                self.spec.sensor_noise,
+                tuple(sorted(wanted)),
+            )
+            for e in todo
+        ]
+        miss = [j for j, k in enumerate(keys) if k is None or k not in _MEMO]
+        tasks = [
+            {
+                "config": apply_point(self.config, todo[j].point, self.spec.variables),
+                "law": law,
+                "metrics": wanted,
+                "loop_break": self.spec.loop_break,
+                "sensor_noise": self.spec.sensor_noise,
+                "index": i,
+            }
+            for i, j in enumerate(miss)
+        ]
+        results = run_tasks(
+            tasks,
+            analysis_task,
+            executor=executor if len(tasks) > 1 else "serial",
+            workers=self.workers,
+            scheduler=self.scheduler,
+            progress=self.progress and len(tasks) > 1,
+            desc=f"tune {law}: analyses",
+        )
+        full: list[dict[str, Any] | None] = [None] * len(todo)
+        for j, res in zip(miss, results):
+            full[j] = res
+            if keys[j] is not None:
+                _remember(keys[j], res)
+        for j, k in enumerate(keys):
+            if full[j] is None:
+                full[j] = _MEMO[k]
+        return [_only(res, analyses) for res in full if res is not None]
 
     def _realisable(self, law: str, point) -> str | None:
         """Why the point has no controller (None: it has one)."""
