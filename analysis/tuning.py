@@ -13,6 +13,8 @@ IPOPT refines.  Writes ``reports/tuning.md`` and ``reports/tuning_front.png``.  
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 import warnings
 from pathlib import Path
@@ -22,6 +24,7 @@ from l1sym.io.files import write_text_atomic
 from l1sym.io.plots import pyplot, save_figure
 from l1sym.io.report import machine_line, markdown_table
 from l1sym.tune import tune_front, tune_spec_from_dict
+from l1sym.tune.search import front_in_child
 
 HERE = Path(__file__).resolve().parent
 CASES = HERE / "cases"
@@ -48,6 +51,55 @@ def _front(cfg, spec, metric, limits):
         start = time.perf_counter()
         out = tune_front(cfg, spec, metric, limits, executor="process", progress=False)
         return out, time.perf_counter() - start
+
+
+class _Beside:
+    """:func:`_front` of the lateral aircraft in a spawned process while this one computes the seed's fronts (the
+    fronts are independent: each is the same computation wherever it runs); :meth:`result` waits for it.  A failure
+    or an interrupt here stops it."""
+
+    def __init__(self, cfg, spec, metric, limits):
+        import multiprocessing as mp
+
+        from l1sym._startup import WORKER_ENV
+
+        ctx = mp.get_context("spawn")
+        self.conn, there = ctx.Pipe(duplex=False)
+        marked = os.environ.get(WORKER_ENV)
+        os.environ[WORKER_ENV] = str(os.getpid())  # the child ignores SIGINT from its first import of l1sym on
+        try:
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # until the child ignores it
+            try:
+                self.proc = ctx.Process(
+                    target=front_in_child, args=(cfg, spec, metric, limits, there), name="tuning-lateral"
+                )
+                self.proc.start()
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        finally:
+            if marked is None:
+                os.environ.pop(WORKER_ENV, None)
+            else:
+                os.environ[WORKER_ENV] = marked
+        there.close()
+
+    def result(self):
+        try:
+            status, value = self.conn.recv()
+        except EOFError:
+            self.proc.join()
+            raise RuntimeError(
+                f"the lateral front's process ended without a result (exit {self.proc.exitcode})"
+            ) from None
+        self.proc.join()
+        if status == "error":
+            raise value
+        return value
+
+    def stop(self) -> None:
+        if self.proc.is_alive():
+            self.proc.terminate()
+        self.proc.join()
 
 
 def _rows(front, metric):
@@ -124,10 +176,15 @@ def run(out_dir: Path, progress: bool = True, full: bool = False) -> Path:
     dm_seed = [0.01, 0.02, 0.03, 0.05, 0.08] + ([0.12, 0.2] if full else [])
     dm_lat = [0.05, 0.08, 0.12] + ([0.2] if full else [])
     disk_seed = [1.6, 1.8] + ([1.7, 1.85] if full else [])
-    seed_dm, t1 = _front(seed, _spec(p_seed, e_seed), "delay_margin_s", dm_seed)
-    lat_dm, t2 = _front(lateral, _spec(p_lat, e_lat, n=4), "delay_margin_s", dm_lat)
-    seed_disk, t3 = _front(seed, _spec(p_seed, e_seed, requirement="disk_margin"), "disk_margin", disk_seed)
-    corner = {law: _disk_at(seed, law, 200.0, 200.0) for law in LAWS}
+    # the lateral front beside the seed's two (which share their evaluations: the same points, one process)
+    beside = _Beside(lateral, _spec(p_lat, e_lat, n=4), "delay_margin_s", dm_lat)
+    try:
+        seed_dm, t1 = _front(seed, _spec(p_seed, e_seed), "delay_margin_s", dm_seed)
+        seed_disk, t3 = _front(seed, _spec(p_seed, e_seed, requirement="disk_margin"), "disk_margin", disk_seed)
+        corner = {law: _disk_at(seed, law, 200.0, 200.0) for law in LAWS}
+        lat_dm, t2 = beside.result()
+    finally:
+        beside.stop()
     _plot(
         [
             ("seed (Section III)", "delay_margin_s", " (s)", seed_dm),

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -942,6 +943,29 @@ def tune_front(
     finally:
         if client is not None and client[1]:
             client[0].close()
+
+
+def front_in_child(config, spec: TuneSpec, metric: str, limits, conn) -> None:
+    """:func:`tune_front` (``executor="process"``, no progress, warnings silenced) in a process of its own, spawned by
+    a caller that computes another front meanwhile (``analysis/tuning.py``); sends ``("ok", (front, seconds))``
+    or ``("error", exception)`` through ``conn``.  SIGINT is left to the parent, the process dies with it, one BLAS
+    thread (the sweep workers' start-up)."""
+    from ..simulate.sweep import _worker_start
+
+    _worker_start(os.getppid())
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            start = time.perf_counter()
+            out = tune_front(config, spec, metric, limits, executor="process", progress=False)
+        conn.send(("ok", (out, time.perf_counter() - start)))
+    except BaseException as exc:  # noqa: BLE001  # the parent raises it
+        try:
+            conn.send(("error", exc))
+        except Exception:  # noqa: BLE001  # one that does not pickle: its type and text
+            conn.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+    finally:
+        conn.close()
 
 
 def _front_laws(config, spec, metric, limits, at, executor, workers, scheduler, progress, log):
