@@ -1,8 +1,10 @@
 """``l1sym report`` runs the studies; the simulate path stays light."""
 
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -153,6 +155,53 @@ def test_report_runs_the_studies_on_processes_the_longest_of_the_last_run_first(
     pids = {(out / f"{n}.md").read_text().split("pid ")[1].split()[0] for n in ("alpha", "beta", "gamma")}
     assert str(os.getpid()) not in pids and 1 <= len(pids) <= 2  # two processes, each reused
     assert all((out / f"{n}.md").read_text().endswith("progress False") for n in ("alpha", "beta", "gamma"))
+
+
+@pytest.mark.parametrize(
+    "signum, status, word", [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")]
+)
+def test_a_parallel_report_stopped_while_its_studies_run_leaves_nothing(tmp_path, signum, status, word):
+    """Issue 28 with issue 26's contract: a SIGTERM or Ctrl-C while two studies run in their processes stops both
+    (no process of the report is left) and leaves neither --out nor the private folder."""
+    studies = tmp_path / "analysis"
+    studies.mkdir()
+    for name in ("alpha", "beta"):
+        (studies / f"{name}.py").write_text(
+            f'"""Study {name}."""\nimport os, time\nfrom pathlib import Path\n\n\n'
+            "def run(out_dir, full=False):\n"
+            f"    (Path(out_dir) / '{name}.png').write_bytes(b'png')\n"
+            f"    (Path({str(tmp_path / 'pids')!r}) / '{name}').write_text(str(os.getpid()))\n"
+            "    time.sleep(120)\n"
+        )
+    (tmp_path / "pids").mkdir()
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", "rep", "--workers", "2"],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # the signal to the report's group, as a terminal's Ctrl-C
+    )
+    try:
+        made = 0
+        for line in proc.stdout:
+            made += line.startswith("  made ")
+            if made == 2:
+                break
+        while len(list((tmp_path / "pids").iterdir())) < 2:
+            time.sleep(0.05)
+        os.killpg(proc.pid, signum)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == status and err.strip().endswith(f"l1sym report: {word}; nothing written"), err
+    left = sorted(p.name for p in tmp_path.iterdir() if p.name != "cache")
+    assert left == ["analysis", "pids"], left  # no --out, no private folder
+    for f in (tmp_path / "pids").iterdir():  # each study's process stopped with the report
+        with pytest.raises(ProcessLookupError):
+            os.kill(int(f.read_text()), 0)
 
 
 def _study(folder: Path, name: str, body: str) -> None:
