@@ -26,7 +26,11 @@ from typing import Any
 import casadi
 import numpy as np
 
+from .._startup import WORKER_ENV
 from ..errors import ConfigError, OutputError
+from ..simulate.cache import cache_dir, cache_enabled
+from ..simulate.sweep import _worker_start
+from ..threads import single_blas
 from .files import TEMP_SUFFIX, Outputs, check_target, kind_of, write_text_atomic
 
 __all__ = ["markdown_table", "machine_line", "discover_studies", "run_studies", "write_index", "headline"]
@@ -374,8 +378,6 @@ TIMES_FILE = "report-times.json"
 
 def _times_path() -> Path | None:
     try:
-        from ..simulate.cache import cache_dir, cache_enabled
-
         return cache_dir() / TIMES_FILE if cache_enabled() else None  # --no-cache: the order found
     except Exception:  # noqa: BLE001  # no cache folder (not writable, ...): no order from the last run
         return None
@@ -422,10 +424,7 @@ def _study_worker(stage: str, full: bool, parent: int, conn) -> None:
     """A process of :func:`_run_parallel`: runs the studies it is sent (``(script, is_bench)``, one at a time;
     ``None``: stop) into ``stage``; SIGINT left to the parent (it stops every study), killed with its parent
     (Linux), one BLAS thread.  Sends ``("ok", report, seconds)`` or ``("error", exception)`` per study."""
-    from ..simulate.sweep import _worker_start  # the sweep workers' start-up: the same signals and BLAS rule
-    from ..threads import single_blas
-
-    _worker_start(parent)
+    _worker_start(parent)  # the sweep workers' start-up: the same signals rule
     while True:
         try:
             job = conn.recv()
@@ -526,8 +525,6 @@ def _run_parallel(studies: list[Path], analysis_dir: Path, stage: Path, out: Pat
 def _spawn(ctx, stage: Path, full: bool):
     """A study process started (SIGINT blocked while it spawns, as the sweep's workers are: a Ctrl-C then reaches
     this process, held until the mask is restored, and the child ignores it from its first import of l1sym)."""
-    from .._startup import WORKER_ENV
-
     here, there = ctx.Pipe()
     held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if hasattr(signal, "pthread_sigmask") else None
     marked = os.environ.get(WORKER_ENV)

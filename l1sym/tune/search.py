@@ -39,7 +39,8 @@ from ..errors import ConfigError, L1symError
 from ..plant.sampling import sample_count
 from ..plant.signals import reference_samples
 from ..plant.true_plant import true_plant_from_config
-from ..simulate.sweep import EXECUTORS, dask_client, run_sweep, run_tasks
+from ..simulate import run_cache
+from ..simulate.sweep import EXECUTORS, _worker_start, dask_client, run_sweep, run_tasks
 from ..step.builder import controller_from_config
 from .metrics import METRICS, _l1_constants, analysis_task, needs
 from .parametric import ParametricLoop, smooth_reasons
@@ -271,9 +272,7 @@ MEMO_ENTRIES = 20_000
 
 
 def _memo_key(kind: str, config, law: str, *rest) -> tuple | None:
-    from ..simulate.run_cache import key
-
-    k = key(config, law)
+    k = run_cache.key(config, law)
     return None if k is None else (kind, k, *(repr(r) for r in rest))
 
 
@@ -950,8 +949,6 @@ def front_in_child(config, spec: TuneSpec, metric: str, limits, conn) -> None:
     a caller that computes another front meanwhile (``analysis/tuning.py``); sends ``("ok", (front, seconds))``
     or ``("error", exception)`` through ``conn``.  SIGINT is left to the parent, the process dies with it, one BLAS
     thread (the sweep workers' start-up)."""
-    from ..simulate.sweep import _worker_start
-
     _worker_start(os.getppid())
     try:
         with warnings.catch_warnings():
