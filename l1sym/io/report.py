@@ -484,7 +484,8 @@ def _run_parallel(studies: list[Path], analysis_dir: Path, stage: Path, out: Pat
                     )
                     conn.send((str(script), is_bench))
                     busy[conn] = (script, started)
-                for conn in mp.connection.wait(list(busy)):
+                ready: list[Any] = mp.connection.wait(list(busy))  # our pipes (typed as any waitable)
+                for conn in ready:
                     script, k = busy.pop(conn)
                     try:
                         msg = conn.recv()

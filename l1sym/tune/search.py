@@ -385,6 +385,7 @@ class _Evaluator:
                 e.values["peak_error"] = value
         for e, k in zip(todo, keys):
             if "peak_error" not in e.values:
+                assert k is not None  # a point without a key is always simulated (a miss)
                 e.values["peak_error"] = _MEMO[k]
 
     def _analyses(self, law: str, todo: list[Evaluation], analyses: list[str], executor: str) -> list[dict[str, Any]]:
@@ -430,10 +431,12 @@ class _Evaluator:
         full: list[dict[str, Any] | None] = [None] * len(todo)
         for j, res in zip(miss, results):
             full[j] = res
-            if keys[j] is not None:
-                _remember(keys[j], res)
+            kept = keys[j]
+            if kept is not None:
+                _remember(kept, res)
         for j, k in enumerate(keys):
             if full[j] is None:
+                assert k is not None  # a point without a key is always analysed (a miss)
                 full[j] = _MEMO[k]
         return [_only(res, analyses) for res in full if res is not None]
 
