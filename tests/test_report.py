@@ -1,8 +1,10 @@
 """``l1sym report`` runs the studies; the simulate path stays light."""
 
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -69,7 +71,7 @@ def test_report_prints_progress_and_wrote_lines_as_it_goes_and_writes_the_index(
     out = tmp_path / "reports"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}  # this checkout's l1sym, run from elsewhere
     proc = subprocess.run(
-        [sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", str(out)],
+        [sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", str(out), "--workers", "1"],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -108,6 +110,98 @@ def test_report_prints_progress_and_wrote_lines_as_it_goes_and_writes_the_index(
     )
     assert proc.returncode == 0 and "# Study beta (full)" in (out / "beta.md").read_text()
     assert "Study alpha" in (out / "README.md").read_text()  # the index keeps the reports already there
+
+
+def test_report_runs_the_studies_on_processes_the_longest_of_the_last_run_first(tmp_path):
+    """Issue 28: with more than one worker each study runs in a process of its own; a study's ``[k/N]`` line comes
+    when it starts (a process is free), its ``made`` lines before its ``done`` line, the ``wrote`` lines at the
+    commit; the next run starts the study that took longest first (its time kept in the cache folder), and a study's
+    ``progress`` is off (two bars on one terminal)."""
+    studies = tmp_path / "analysis"
+    studies.mkdir()
+    for name, wait in (("alpha", 0.0), ("beta", 1.5), ("gamma", 0.0)):
+        (studies / f"{name}.py").write_text(
+            f'"""Study {name}."""\nimport os, time\nfrom pathlib import Path\n\n\n'
+            "def run(out_dir, progress=True, full=False):\n"
+            f"    time.sleep({wait})\n"
+            f"    (Path(out_dir) / '{name}.png').write_bytes(b'png')\n"
+            f"    p = Path(out_dir) / '{name}.md'\n"
+            f"    p.write_text('# Study {name}\\n\\n**Headline.** pid ' + str(os.getpid()) + ' progress ' + str(progress))\n"
+            "    return p\n"
+        )
+    out = tmp_path / "reports"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    env.pop("L1SYM_CACHE_DIR", None)
+    argv = [sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", str(out)]
+    runs = []
+    for _ in range(2):
+        proc = subprocess.run([*argv, "--workers", "2"], cwd=tmp_path, capture_output=True, text=True, env=env)
+        assert proc.returncode == 0, proc.stderr
+        runs.append(proc.stdout.splitlines())
+    first, second = runs
+    assert first[0] == "3 studies on 2 processes, the longest of the last run first"
+    assert [ln.split(":")[0] for ln in first if ln.startswith("[") and not ln.endswith(" s)")] == [
+        "[1/3] alpha",
+        "[2/3] beta",
+        "[3/3] gamma",
+    ]  # nothing timed yet: the order found
+    assert [ln.split(":")[0] for ln in second if ln.startswith("[") and not ln.endswith(" s)")][0] == "[1/3] beta"
+    for lines in runs:
+        for name in ("alpha", "beta", "gamma"):
+            done = next(i for i, ln in enumerate(lines) if ln.startswith("[") and f"] {name}: done in " in ln)
+            assert lines.index(f"  made {out / (name + '.png')}") < done
+            assert lines.index(f"  wrote {out / (name + '.png')}") > done
+        assert lines[-1] == f"  wrote {out / 'README.md'}"
+    pids = {(out / f"{n}.md").read_text().split("pid ")[1].split()[0] for n in ("alpha", "beta", "gamma")}
+    assert str(os.getpid()) not in pids and 1 <= len(pids) <= 2  # two processes, each reused
+    assert all((out / f"{n}.md").read_text().endswith("progress False") for n in ("alpha", "beta", "gamma"))
+
+
+@pytest.mark.parametrize(
+    "signum, status, word", [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")]
+)
+def test_a_parallel_report_stopped_while_its_studies_run_leaves_nothing(tmp_path, signum, status, word):
+    """Issue 28 with issue 26's contract: a SIGTERM or Ctrl-C while two studies run in their processes stops both
+    (no process of the report is left) and leaves neither --out nor the private folder."""
+    studies = tmp_path / "analysis"
+    studies.mkdir()
+    for name in ("alpha", "beta"):
+        (studies / f"{name}.py").write_text(
+            f'"""Study {name}."""\nimport os, time\nfrom pathlib import Path\n\n\n'
+            "def run(out_dir, full=False):\n"
+            f"    (Path(out_dir) / '{name}.png').write_bytes(b'png')\n"
+            f"    (Path({str(tmp_path / 'pids')!r}) / '{name}').write_text(str(os.getpid()))\n"
+            "    time.sleep(120)\n"
+        )
+    (tmp_path / "pids").mkdir()
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "l1sym.cli", "report", "--analysis", str(studies), "--out", "rep", "--workers", "2"],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # the signal to the report's group, as a terminal's Ctrl-C
+    )
+    try:
+        made = 0
+        for line in proc.stdout:
+            made += line.startswith("  made ")
+            if made == 2:
+                break
+        while len(list((tmp_path / "pids").iterdir())) < 2:
+            time.sleep(0.05)
+        os.killpg(proc.pid, signum)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == status and err.strip().endswith(f"l1sym report: {word}; nothing written"), err
+    left = sorted(p.name for p in tmp_path.iterdir() if p.name != "cache")
+    assert left == ["analysis", "pids"], left  # no --out, no private folder
+    for f in (tmp_path / "pids").iterdir():  # each study's process stopped with the report
+        with pytest.raises(ProcessLookupError):
+            os.kill(int(f.read_text()), 0)
 
 
 def _study(folder: Path, name: str, body: str) -> None:
