@@ -79,7 +79,7 @@ PRESENTATION = {
     "cli.py",
     *(
         f"commands/{name}.py"
-        for name in ("common", "simulate", "check", "margins", "codegen", "sweep", "tune", "report")
+        for name in ("common", "sil", "simulate", "check", "margins", "codegen", "sweep", "tune", "report")
     ),
     "io/text.py",
     "io/tuned.py",

@@ -464,3 +464,22 @@ def test_run_tasks_runs_any_top_level_function_on_the_pool(monkeypatch):
     results, ran = sw._execute(tasks, "process", 2, None, False, dict, "t")
     assert ran == {"executor": "process", "workers": 2, "note": None}
     assert [r["index"] for r in results] == list(range(7))
+
+
+def _blas_threads(_):
+    from threadpoolctl import threadpool_info
+
+    return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+
+def test_a_pool_worker_runs_blas_on_one_thread():
+    """The worker's start-up limits BLAS for the worker's life (a bare call of the context manager did nothing:
+    every worker kept a BLAS thread per core)."""
+    import multiprocessing as mp
+    import os
+
+    from l1sym.simulate import sweep
+
+    with mp.get_context("spawn").Pool(1, initializer=sweep._worker_start, initargs=(os.getpid(),)) as pool:
+        threads = pool.map(_blas_threads, [0])[0]
+    assert threads and all(n == 1 for n in threads), threads

@@ -635,6 +635,10 @@ def run_tasks(
             client[0].close()
 
 
+#: A pool worker's one-BLAS-thread context, entered by :func:`_worker_start` and left with the process.
+_WORKER_BLAS: Any = None
+
+
 def _worker_start(parent: int) -> None:
     """Worker start-up: one BLAS thread (with a thread per core in every worker, two workers on two cores
     ran 3x slower than one, measured); SIGINT left to the parent (it stops the pool); on Linux the worker
@@ -651,7 +655,9 @@ def _worker_start(parent: int) -> None:
             pass
     if os.getppid() != parent:
         os._exit(0)
-    single_blas()
+    global _WORKER_BLAS
+    _WORKER_BLAS = single_blas()  # entered for the worker's life (a bare call of the context manager did nothing)
+    _WORKER_BLAS.__enter__()
 
 
 def _work(task: dict[str, Any]) -> int:
