@@ -1704,7 +1704,20 @@ _PIPE_OUTPUTS = {
 }
 
 
-@pytest.mark.parametrize("what, argv, files, unbuffered, both", PIPES, ids=[c[0] for c in PIPES])
+#: the commands whose closed-pipe run costs over a second of CPU (check's plot, margins' delay margins, the FMU's
+#: build): in the full suite; the fast loop keeps simulate, sweep, report and the --sil runs (tests/test_tune.py's
+#: closed-pipe test runs margins there too)
+_SLOW_PIPES = {
+    "check --json --plot | true, unbuffered",
+    "margins --json | true, unbuffered",
+    "codegen --target fmu | true, unbuffered",
+}
+
+
+@pytest.mark.parametrize(
+    "what, argv, files, unbuffered, both",
+    [pytest.param(*c, id=c[0], marks=[pytest.mark.slow] if c[0] in _SLOW_PIPES else []) for c in PIPES],
+)
 def test_a_closed_pipe_keeps_the_files_and_exits_141(tmp_path, what, argv, files, unbuffered, both):
     """``l1sym simulate --json run.json | head -1`` exited 0 with the file committed only when the summary was
     the last thing printed; a progress line (``report``, the sweep's bar on stderr) found the pipe closed in the
@@ -1954,6 +1967,7 @@ def _stopped_before_the_runs(monkeypatch):
     monkeypatch.setattr(sweep, "_execute", execute)
 
 
+@pytest.mark.slow
 def test_an_x0_grid_holds_one_desired_response_per_start_not_per_run(monkeypatch):
     """A ``[x0]`` sweep of 1000 draws x 100 starts passed the size check and then allocated 11.2 GiB: each start's
     desired response (10^4 samples) was copied for every draw.  Now the tasks share one per start: 20 draws x 100

@@ -285,10 +285,11 @@ def test_an_unreadable_entry_is_rebuilt(tmp_path, ref):
 @pytest.mark.parametrize(
     "what, make, words",
     [
-        (
+        pytest.param(  # each case a child process and a private build: two in the fast loop, all four in the suite
             "a folder under a regular file",
             lambda tmp: (tmp / "file").write_text("x") and tmp / "file" / "cache",
             r"cannot be opened \(Not a directory\)",
+            marks=pytest.mark.slow,
         ),
         (
             "a regular file as the folder",
@@ -296,7 +297,12 @@ def test_an_unreadable_entry_is_rebuilt(tmp_path, ref):
             r"the cache folder '.*file' is not a directory",
         ),
         ("a world-writable folder", lambda tmp: _mode(tmp / "shared", 0o777), r"writable by its group or by others"),
-        ("a link to a world-writable folder", lambda tmp: _link(tmp, 0o777), r"writable by its group or by others"),
+        pytest.param(
+            "a link to a world-writable folder",
+            lambda tmp: _link(tmp, 0o777),
+            r"writable by its group or by others",
+            marks=pytest.mark.slow,
+        ),
     ],
     ids=["under a file", "a file", "world-writable", "a link to a world-writable folder"],
 )

@@ -36,7 +36,8 @@ from fmpy.validation import validate_fmu  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "analysis" / "cases"
-pytestmark = pytest.mark.skipif(GCC is None, reason="needs gcc")
+#: gcc needed; and every test on one pytest-xdist worker (--dist loadgroup), where the module's FMUs are built once
+pytestmark = [pytest.mark.skipif(GCC is None, reason="needs gcc"), pytest.mark.xdist_group("fmu")]
 
 
 def case(name):

@@ -267,6 +267,7 @@ def two_input():
     return d, rep, loops
 
 
+@pytest.mark.xdist_group("margins-two_input")
 def test_a_multi_input_law_keeps_its_worst_channel_margins(two_input):
     """docs/json.rst: laws.<law> has gain_margin, phase_margin_deg, delay_margin_s and disk_margin for m > 1 too --
     the worst channel's (smallest GM, smallest |PM|, smallest DM; the disk margin is the multi-loop one, which no
@@ -288,6 +289,7 @@ def test_a_multi_input_law_keeps_its_worst_channel_margins(two_input):
     assert doc["channels"][1]["name"] == "throttle"
 
 
+@pytest.mark.xdist_group("margins-two_input")
 def test_the_multi_input_table_is_aligned_and_names_the_channel_of_each_check(two_input):
     from l1sym.io.text import format_margins
 
@@ -307,6 +309,7 @@ def test_the_multi_input_table_is_aligned_and_names_the_channel_of_each_check(tw
     assert "worst channel:" in text
 
 
+@pytest.mark.xdist_group("margins-two_input")
 def test_the_multi_input_plot_draws_every_channel_with_its_own_margins(two_input, tmp_path, monkeypatch):
     """Every channel drawn and labelled; each legend line is that channel's margins (never "GM ∞" where the table
     has a finite value); the singular values of the whole loop; the Nyquist panel without shading and without a
@@ -390,6 +393,7 @@ def test_the_multi_input_plot_tells_every_singular_value_apart_and_keeps_the_ins
     assert box.y1 <= panel.y1, (box, panel)
 
 
+@pytest.mark.slow
 def test_cli_margins_channel_selects_the_plotted_channel(tmp_path, capsys):
     from l1sym.cli import main
 

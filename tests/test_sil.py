@@ -55,6 +55,7 @@ def test_sil_source_is_the_generated_header_and_source_in_one_unit(seed):
     assert "l1sil_casadi_step" in text
 
 
+@pytest.mark.xdist_group("sil-b747")
 def test_sil_double_equals_the_python_run_where_the_controller_alone_is_unstable(b747):
     controller = b747.controller()
     # the controller alone, q+ = A q + B [x; r]: A = d q_next / d q of the step, at any point (it is linear)
@@ -186,6 +187,7 @@ def test_cli_simulate_sil_json_and_refusals(tmp_path):
     assert json.loads((tmp_path / "s.json").read_text())["info"]["controller_real"] == "float"
 
 
+@pytest.mark.xdist_group("sil-b747")
 def test_sil_diverges_where_the_python_run_does_and_counts_no_fault_after(b747):
     """The original law on the 747 loop is unstable (H1 has a zero at s = +5.6): both runs leave the bound at
     the same sample, and the C's faults (inputs beyond L1_INPUT_MAX) come after it, so none is reported."""

@@ -203,10 +203,9 @@ def test_noise_rms_against_the_frequency_domain_integral():
     A, B, C, D = noise_matrices(loops, 0.3)
     w = np.linspace(-np.pi, np.pi, 2**16, endpoint=False)
     N = A.shape[0]
-    total = 0.0
-    for z in np.exp(1j * w):
-        G = C @ np.linalg.solve(z * np.eye(N) - A, B) + D
-        total += float(np.sum(np.abs(G) ** 2))
+    # G(z) = C (z I - A)^-1 B + D at every point at once: one batched solve, not a Python loop of 2^16
+    G = C @ np.linalg.solve(np.exp(1j * w)[:, None, None] * np.eye(N) - A, np.broadcast_to(B, (w.size, *B.shape))) + D
+    total = float(np.sum(np.abs(G) ** 2))
     assert noise_rms(loops, 0.3) == pytest.approx(math.sqrt(total / w.size), rel=1e-6)
 
 
@@ -223,6 +222,7 @@ def test_margin_value_takes_the_worst_channel_and_unbounded_as_inf():
 # -- the search -------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_smooth_problem_is_refined_by_ipopt_and_improves_on_the_global_stage():
     """dcgain, minimise peak_error subject to the disk and gain margins: every metric is in the graph, so IPOPT
     (casadi nlpsol) refines, and its point is better than the best of the global stage and meets the spec."""
@@ -292,6 +292,7 @@ def test_the_optimum_beats_a_grid_of_the_ordinary_commands_and_lies_where_the_gr
         assert grid[feasible[-1]] <= w <= grid[feasible[-1] + 1], (metric, w)
 
 
+@pytest.mark.slow
 def test_a_delay_margin_requirement_is_refined_derivative_free_and_says_why():
     cfg = default_config().replace(simulation={"t_final": 4.0})
     res = _quiet(tune_config, cfg, tune_spec_from_dict(_spec(), n=2), executor="serial", progress=False)
@@ -300,6 +301,7 @@ def test_a_delay_margin_requirement_is_refined_derivative_free_and_says_why():
     assert r.met and r.best.values["delay_margin_s"] >= 0.03
 
 
+@pytest.mark.slow
 def test_an_unmeetable_requirement_says_so_with_the_best_point_and_the_binding_constraint():
     cfg = default_config().replace(simulation={"t_final": 4.0})
     spec = tune_spec_from_dict(

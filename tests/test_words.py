@@ -925,6 +925,8 @@ def test_a_large_grid_draws_its_worst_points_and_says_so(monkeypatch, tmp_path):
     from l1sym.io import plots
 
     metrics = ("peak_deviation", "iae_deviation", "final_error", "max_u_a")
+    # the limit is read when the figure is drawn: 3 shown of 6 is the same rule as 12 of 15, at 12 panels, not 48
+    monkeypatch.setattr(plots, "MAX_HIST_POINTS", 3)
     n = plots.MAX_HIST_POINTS + 3
     runs = [
         {"point": p, "law": "dcgain", "design.Ts": 1e-3 * (p + 1), "diverged": False, "stable": True}
