@@ -84,3 +84,45 @@ def seed_dict(**tables):
 
 def assert_allclose(a, b, rtol=0.0, atol=0.0):
     np.testing.assert_allclose(a, b, rtol=rtol, atol=atol)
+
+
+# -- the fast loop's guard: a report, not a failure (CPU time varies less with the load than wall time, but a
+# shared machine still moves it, so nothing here can fail a run) --------------------------------------------------
+
+#: A test not marked ``slow`` that takes more CPU than this is named at the end of the run (pyproject's marker:
+#: ``slow`` is over about a second on a quiet 2-core machine; this leaves room for a fixture built by the first test).
+FAST_CPU_LIMIT_S = 2.0
+
+
+def _cpu_s() -> float:
+    """CPU of this process and of its children that have ended (the commands a test runs), in seconds."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_setup(item):
+    item._cpu_start = _cpu_s()  # setup, call and teardown together, a module fixture's build included
+    yield
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_teardown(item, nextitem):
+    yield
+    # a user property travels with the teardown report from a pytest-xdist worker to the terminal
+    item.user_properties.append(("cpu_s", _cpu_s() - getattr(item, "_cpu_start", _cpu_s())))
+
+
+def pytest_terminal_summary(terminalreporter):
+    over = []
+    for reports in terminalreporter.stats.values():
+        for r in reports:
+            if getattr(r, "when", None) != "teardown" or "slow" in r.keywords:
+                continue
+            cpu = dict(r.user_properties).get("cpu_s", 0.0)
+            if cpu > FAST_CPU_LIMIT_S:
+                over.append((cpu, r.nodeid))
+    if over:
+        terminalreporter.section(f"tests not marked slow over {FAST_CPU_LIMIT_S:g} s of CPU")
+        for cpu, nodeid in sorted(over, reverse=True):
+            terminalreporter.write_line(f"{cpu:6.2f} s  {nodeid}")

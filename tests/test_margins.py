@@ -348,6 +348,7 @@ def test_the_multi_input_plot_draws_every_channel_with_its_own_margins(two_input
     assert any("[throttle]" in n for n in labels) and not any("[elevator_with_a_long_name]" in n for n in labels)
 
 
+@pytest.mark.xdist_group("margins-two_input")
 def test_the_multi_input_plot_tells_every_singular_value_apart_and_keeps_the_inset_labels_clear(
     two_input, tmp_path, monkeypatch
 ):
