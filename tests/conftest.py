@@ -89,9 +89,12 @@ def assert_allclose(a, b, rtol=0.0, atol=0.0):
 # -- the fast loop's guard: a report, not a failure (CPU time varies less with the load than wall time, but a
 # shared machine still moves it, so nothing here can fail a run) --------------------------------------------------
 
-#: A test not marked ``slow`` that takes more CPU than this is named at the end of the run (pyproject's marker:
-#: ``slow`` is over about a second on a quiet 2-core machine; this leaves room for a fixture built by the first test).
-FAST_CPU_LIMIT_S = 2.0
+#: A test not marked ``slow`` that takes more CPU than this is named at the end of the run.  pyproject's marker
+#: says ``slow`` is over about a second on a quiet 2-core machine; the limit leaves room for a module fixture built
+#: by its first test and for the fast loop's few representatives of a slow capability (at most 3.3 s measured:
+#: the closed-pipe ``tune`` in tests/test_tune.py, the 747 SIL run, the beyond-the-class bound, test_margins'
+#: two-input design), so the report is empty unless a test grew.
+FAST_CPU_LIMIT_S = 4.0
 
 
 def _cpu_s() -> float:
