@@ -400,11 +400,11 @@ def _points(loop: Loop, omega: np.ndarray) -> np.ndarray:
 
 def freqresp(loop: Loop, omega, *, fast: bool = False, schur: bool = False) -> np.ndarray:
     """``L`` at each frequency ``omega`` (rad/s), shape (k, m, m), by backward-stable solves: an LU of ``xI - A``
-    per point for small loops, a triangular solve on ``A``'s Schur form beyond :data:`SCHUR_MIN_STATES` states
+    per point for small loops, a triangular solve on ``A``'s Schur form beyond ``SCHUR_MIN_STATES`` states
     (one factorisation for all points: the LU route made a 150-state loop's margins take 3.8 GB and 28 s).
 
     ``fast`` uses one eigendecomposition of ``A`` instead when its eigenvectors are well conditioned (grids);
-    ``schur`` takes the Schur route at any size (a grid of more than :data:`SCHUR_MIN_POINTS` points whose values
+    ``schur`` takes the Schur route at any size (a grid of more than ``SCHUR_MIN_POINTS`` points whose values
     only bracket roots refined point by point: one factorisation instead of an LU per point, 10x faster on a
     9-state loop, equally backward stable); ``omega = inf`` of a continuous loop gives ``D``.
     """
