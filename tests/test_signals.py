@@ -107,11 +107,7 @@ def test_signal_during_a_sweep_leaves_no_worker_and_no_file(tmp_path, sig, code,
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == code, err
     assert "Traceback" not in err
-    gone, alive = psutil.wait_procs(workers, timeout=10)
-    assert not alive, f"orphan workers: {alive}"
-    assert not (tmp_path / "s.json").exists() and not (tmp_path / "s.csv").exists()
-    assert _leftovers(tmp_path) == []
-    assert list((tmp_path / "tmp").iterdir()) == []
+    _assert_stopped_clean(tmp_path, workers, "s.json", "s.csv")
 
 
 def _console_script(tmp_path, text: str) -> Path:
@@ -120,6 +116,22 @@ def _console_script(tmp_path, text: str) -> Path:
     script = tmp_path / "l1sym"  # the name l1sym._startup recognises the console script by
     script.write_text(text + "from l1sym.cli import main\nif __name__ == '__main__':\n    sys.exit(main())\n")
     return script
+
+
+def _assert_stopped_clean(tmp_path, workers, *outputs: str) -> None:
+    """A stopped command left no worker, none of its ``outputs``, no temporary beside them and none in ``$TMPDIR``."""
+    gone, alive = psutil.wait_procs(workers, timeout=10)
+    assert not alive, f"orphan workers: {alive}"
+    assert [name for name in outputs if (tmp_path / name).exists()] == []
+    assert _leftovers(tmp_path) == []
+    assert list((tmp_path / "tmp").iterdir()) == []
+
+
+def _sweep_watched(tmp_path, script: Path):
+    """The two-worker sweep of ``spec.toml`` with ``--json s.json``, run by ``script`` (:func:`_run_watched`)."""
+    return _run_watched(
+        tmp_path, script, "sweep", "--spec", "spec.toml", "--workers", "2", "--json", "s.json", "--quiet"
+    )
 
 
 def _run_watched(tmp_path, script: Path, *args, timeout: float = 60.0):
@@ -188,16 +200,11 @@ def test_a_signal_while_the_pool_hands_out_a_task_stops_the_sweep(tmp_path, sig,
         "    return send(self, obj)\n"
         "connection.Connection.send = send_late\n",
     )
-    rc, err, seen = _run_watched(
-        tmp_path, script, "sweep", "--spec", "spec.toml", "--workers", "2", "--json", "s.json", "--quiet"
-    )
+    rc, err, seen = _sweep_watched(tmp_path, script)
     assert "handed out" in err, f"the pool's first task was not the one held (rc {rc}): {err}"
     assert rc == code, err
     assert "Traceback" not in err
-    gone, alive = psutil.wait_procs(seen, timeout=10)
-    assert not alive, f"orphan workers: {alive}"
-    assert not (tmp_path / "s.json").exists()
-    assert _leftovers(tmp_path) == [] and list((tmp_path / "tmp").iterdir()) == []
+    _assert_stopped_clean(tmp_path, seen, "s.json")
 
 
 @pytest.mark.slow
@@ -216,16 +223,11 @@ def test_a_ctrl_c_while_a_worker_starts_its_interpreter_is_one_line(tmp_path):
         "    open('sent', 'w').close()\n"
         "    os.killpg(os.getpgid(0), signal.SIGINT)\n",
     )
-    rc, err, seen = _run_watched(
-        tmp_path, script, "sweep", "--spec", "spec.toml", "--workers", "2", "--json", "s.json", "--quiet"
-    )
+    rc, err, seen = _sweep_watched(tmp_path, script)
     assert (tmp_path / "sent").exists(), f"no worker started (rc {rc}): {err}"
     assert rc == 130, err
     assert err.splitlines() == ["l1sym sweep: interrupted; nothing written"]
-    gone, alive = psutil.wait_procs(seen, timeout=10)
-    assert not alive, f"orphan workers: {alive}"
-    assert not (tmp_path / "s.json").exists()
-    assert _leftovers(tmp_path) == [] and list((tmp_path / "tmp").iterdir()) == []
+    _assert_stopped_clean(tmp_path, seen, "s.json")
 
 
 @pytest.mark.slow
@@ -248,16 +250,11 @@ def test_a_worker_stopped_while_it_loads_its_kernel_leaves_no_temporary(tmp_path
         "            time.sleep(2)\n"
         "    os.symlink = symlink_then_interrupt\n",
     )
-    rc, err, seen = _run_watched(
-        tmp_path, script, "sweep", "--spec", "spec.toml", "--workers", "2", "--json", "s.json", "--quiet"
-    )
+    rc, err, seen = _sweep_watched(tmp_path, script)
     assert (tmp_path / "sent").exists(), f"no worker loaded a kernel (rc {rc}): {err}"
     assert rc == 130, err
     assert err.splitlines() == ["l1sym sweep: interrupted; nothing written"]
-    gone, alive = psutil.wait_procs(seen, timeout=10)
-    assert not alive, f"orphan workers: {alive}"
-    assert list((tmp_path / "tmp").iterdir()) == []
-    assert not (tmp_path / "s.json").exists() and _leftovers(tmp_path) == []
+    _assert_stopped_clean(tmp_path, seen, "s.json")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
