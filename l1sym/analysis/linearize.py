@@ -34,7 +34,7 @@ import numpy as np
 from ..config import Config
 from ..config.values import RANGES, as_flag, as_number
 from ..design.build import design_from_config
-from ..design.expressions import jump_distance, jump_sites, kinks_at, piecewise_constant
+from ..design.expressions import jump_distances, jump_sites, kinks_at
 from ..design.graph import ScheduledDesign
 from ..errors import ConfigError, ConfigTypeError, DimensionError, RealisationError, UnstableRealisationWarning
 from ..plant.sampling import PlantMatrices, plant_matrices
@@ -503,7 +503,6 @@ def loop_jumps(plant: TruePlant, point: OperatingPoint, rows=None) -> list[dict[
     rows, (xs, vs, rs, ds) = rows or _loop_rows(plant, point)
     w = ca.vertcat(xs, vs, rs, ds)
     found: dict[str, dict[str, Any]] = {}
-    nodes: list[Any] = []
     for label, expr in rows:
         expr = ca.SX(expr)
         for i in range(expr.numel()):
@@ -511,27 +510,20 @@ def loop_jumps(plant: TruePlant, point: OperatingPoint, rows=None) -> list[dict[
                 shown = _shown(args[0] if op == ca.OP_IF_ELSE_ZERO else node)
                 key = f"{op}:{shown}"
                 if key not in found:
-                    flags = [piecewise_constant(a, w) for a in args]
-                    found[key] = {"op": op, "expression": shown, "in": [], "args": args, "flags": flags}
-                    nodes += args
+                    found[key] = {"op": op, "node": node, "expression": shown, "in": [], "args": args}
                 row = f"{label}[{i}]"
                 if row not in found[key]["in"]:
                     found[key]["in"].append(row)
     if not found:
         return []
-    values = ca.Function("jump_arguments", [xs, vs, rs, ds], [ca.vertcat(*nodes)])
-    vals = np.asarray(
-        values(point.full_x, point.plant_input, np.zeros(plant.m), np.zeros(plant.n)), dtype=float
-    ).reshape(-1)
-    out, k = [], 0
-    for site in found.values():
-        a = vals[k : k + len(site["args"])]
-        k += len(site["args"])
+    w0 = np.concatenate([point.full_x, point.plant_input, np.zeros(plant.m), np.zeros(plant.n)])
+    sites = [(site["op"], site["node"], site["args"]) for site in found.values()]
+    out = []
+    for site, judged in zip(found.values(), jump_distances(sites, w, w0)):
         if site["op"] == ca.OP_CALL:  # what it holds is not seen: no distance, never refused
             out.append({"op": "call", "expression": site["expression"], "in": site["in"], "distance": None})
             out[-1].update(scale=None, at_threshold=None)
             continue
-        judged = jump_distance(site["op"], a.tolist(), site["flags"])
         if judged is None:
             continue  # every argument piecewise constant: its thresholds are the inner jumps'
         distance, scale = judged

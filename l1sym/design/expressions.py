@@ -31,6 +31,7 @@ __all__ = [
     "is_affine",
     "kinks_at",
     "jump_distance",
+    "jump_distances",
     "jump_sites",
     "jumps_in",
     "parse_expression",
@@ -252,6 +253,24 @@ def jump_sites(expr, variables, ops=None) -> list[tuple[int, Any, list[Any]]]:
     sp = ca.jacobian_sparsity(ca.vertcat(*args), variables)
     hit = {owner[i] for i in set(sp.row())}
     return [site for i, site in enumerate(sites) if i in hit]
+
+
+def jump_distances(sites, variables, point) -> list[tuple[float, float] | None]:
+    """:func:`jump_distance` of each site of :func:`jump_sites` (``(op, node, arguments)``) at ``point``: the
+    arguments evaluated by one CasADi Function of ``variables``, each judged with its piecewise-constant flag
+    (:func:`piecewise_constant`); None for a call of another Function, or where every argument is piecewise
+    constant (its thresholds are the inner jumps')."""
+    if not sites:
+        return []
+    variables = ca.SX(variables)
+    f = ca.Function("jump_arguments", [variables], [ca.vertcat(*[a for _, _, args in sites for a in args])])
+    vals = np.asarray(f(np.asarray(point, dtype=float).reshape(-1)), dtype=float).reshape(-1)
+    out, k = [], 0
+    for op, _, args in sites:
+        a = vals[k : k + len(args)]
+        k += len(args)
+        out.append(jump_distance(op, a.tolist(), [piecewise_constant(arg, variables) for arg in args]))
+    return out
 
 
 def jumps_in(expr, variables) -> list[int]:

@@ -30,7 +30,7 @@ from ..config.nonlinear import NonlinearPlantConfig
 from ..config.values import as_matrix
 from ..errors import ConfigError
 from ..tolerances import DIVERGED, JUMP_RTOL, TRIM_TOL
-from .expressions import ieee_values, is_affine, jump_distance, jump_sites, kinks_at, parse_expression
+from .expressions import ieee_values, is_affine, jump_distances, jump_sites, kinks_at, parse_expression
 from .model import DesignModel, baseline_model
 
 __all__ = [
@@ -323,18 +323,16 @@ def _check_at_trim(nl: NonlinearPlantConfig, F: ca.Function, h: ca.Function, tri
     rows = [f"{k}'" for k in nl.states] + [f"y[{i}]" for i in range(len(nl.outputs))]
     expr, w = ca.vertcat(F(0.0, xs, us, p0), h(0.0, xs, p0)), ca.vertcat(xs, us)
     w0 = np.concatenate([trim.x, trim.u])
-    for op, node, args in jump_sites(expr, w):
-        a = ca.Function("jump_arguments", [w], [ca.vertcat(*args)])
-        judged = jump_distance(op, np.asarray(a(w0), dtype=float).reshape(-1).tolist())
-        if judged is not None and judged[0] <= JUMP_RTOL * judged[1]:
-            warnings.warn(
-                f"the plant's expressions jump at its trim ({at}): {node} is at its threshold there; the design model "
-                "takes the derivative of the side CasADi evaluates (the baseline, the predictor and the laws are "
-                "designed on it): choose a trim off the jump for a design model the plant has",
-                UserWarning,
-                stacklevel=3,
-            )
-            break
+    sites = jump_sites(expr, w)
+    on = [site[1] for site, d in zip(sites, jump_distances(sites, w, w0)) if d is not None and d[0] <= JUMP_RTOL * d[1]]
+    if on:
+        warnings.warn(
+            f"the plant's expressions jump at its trim ({at}): {on[0]} is at its threshold there; the design model "
+            "takes the derivative of the side CasADi evaluates (the baseline, the predictor and the laws are "
+            "designed on it): choose a trim off the jump for a design model the plant has",
+            UserWarning,
+            stacklevel=3,
+        )
     kink = kinks_at(expr, w, w0, names=(rows, list(nl.states) + list(nl.inputs)))
     if kink is not None:
         which = ", ".join(k["expression"] for k in kink["kinks"])
