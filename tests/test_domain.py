@@ -226,3 +226,21 @@ def test_the_toml_of_the_kinked_case_runs_on_the_command_line(tmp_path, capsys):
     (tmp_path / "k.toml").write_text(to_toml(d))
     assert main(["simulate", str(tmp_path / "k.toml")]) == 0
     assert "warning" not in capsys.readouterr().err
+
+
+def test_every_function_of_the_expressions_has_its_ieee_twin_equal_to_casadis():
+    """One entry per config function, in the same order, and each equal to CasADi's at points inside its domain."""
+    from l1sym.config.expressions import FUNCTION_ARGS, FUNCTIONS
+    from l1sym.design.expressions import CASADI_FUNCTIONS, IEEE_FUNCTIONS
+
+    assert tuple(IEEE_FUNCTIONS) == tuple(CASADI_FUNCTIONS) == FUNCTIONS
+    rng = np.random.default_rng(7)
+    a, b = rng.uniform(0.05, 0.95, 50), rng.uniform(-0.9, 0.9, 50)  # inside asin/acos/log/sqrt's domains
+    for fn in FUNCTIONS:
+        text = f"{fn}(x[0])" if FUNCTION_ARGS[fn] == 1 else f"{fn}(x[0], x[1])"
+        ts, xs = ca.SX.sym("t"), ca.SX.sym("x", 2)
+        f = ca.Function("f", [ts, xs], [parse_expression(text, "f", ts, xs)])
+        want = np.asarray(f.map(50)(np.zeros((1, 50)), np.vstack([a, b]))).reshape(-1)
+        np.testing.assert_allclose(
+            ieee_values(text, "f", {"t": 0.0}, x=np.vstack([a, b])), want, rtol=1e-15, err_msg=fn
+        )
