@@ -483,3 +483,41 @@ def test_a_pool_worker_runs_blas_on_one_thread():
     with mp.get_context("spawn").Pool(1, initializer=sweep._worker_start, initargs=(os.getpid(),)) as pool:
         threads = pool.map(_blas_threads, [0])[0]
     assert threads and all(n == 1 for n in threads), threads
+
+
+class _LostResult:
+    """A future that finished on a worker which is gone before its result is fetched: distributed computes it
+    again, on a worker, and with none its ``result()`` waits (here: 30 s without a timeout, then a failure)."""
+
+    status = "finished"
+
+    def result(self, timeout=None):
+        import time
+
+        if timeout is None:
+            time.sleep(30)
+            raise RuntimeError("waited for a result no worker will compute")
+        time.sleep(timeout)
+        raise TimeoutError
+
+
+def test_a_dask_result_lost_with_its_worker_ends_the_sweep_within_the_grace(monkeypatch):
+    """The fetch of a finished task whose worker was lost waited for ever (a CI run of the lost-worker case hung
+    for 120 s): it waits a second at a time, and ends as the tasks do once the scheduler has had no worker."""
+    import time
+
+    distributed = pytest.importorskip("distributed")
+    from l1sym.errors import InternalError
+    from l1sym.simulate import sweep
+
+    lost = _LostResult()
+    monkeypatch.setattr(distributed, "wait", lambda futures, **kw: ({lost}, set()))
+
+    class NoWorker:
+        def scheduler_info(self):
+            return {"workers": {}}
+
+    start = time.monotonic()
+    with pytest.raises(InternalError, match=r"no worker for 0.2 s \(its workers were lost\) with 1 of 1 tasks"):
+        list(sweep._dask_completed(NoWorker(), [lost], 0.2))
+    assert time.monotonic() - start < 5

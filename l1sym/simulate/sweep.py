@@ -1032,7 +1032,8 @@ def _quiet_dask():
 def _dask_completed(client, futures, grace: float):
     """The results of ``futures`` as they finish; InternalError when the scheduler has had no worker for ``grace`` s
     with tasks left (its only worker killed: the tasks would wait for ever) or cannot be reached (killed itself) --
-    also while a finished task's result is being fetched, which cancels the future."""
+    also while a finished task's result is being fetched: a scheduler gone cancels the future, a worker gone with
+    the result leaves it to be computed again, so the fetch waits at most a second at a time between the checks."""
     from concurrent.futures import CancelledError
 
     from distributed import wait  # optional: only with executor 'dask'
@@ -1045,24 +1046,10 @@ def _dask_completed(client, futures, grace: float):
             f"({type(exc).__name__})"
         )
 
-    while pending:
-        try:
-            done, pending = wait(pending, timeout=min(1.0, grace), return_when="FIRST_COMPLETED")
-        except TimeoutError:
-            done = set()
-        except Exception as exc:  # noqa: BLE001  (the connection's own error, whatever it is)
-            raise gone(exc) from None
-        for fut in done:
-            if fut.status == "cancelled":  # the client lost its scheduler
-                raise gone(ConnectionError())
-            try:
-                res = fut.result()
-            except CancelledError as exc:  # lost between the wait and the fetch (distributed's FutureCancelledError)
-                raise gone(exc) from None
-            yield res
-        if done or not pending:
-            alone_since = None
-            continue
+    def still_served(unfinished: int) -> None:
+        """Raise once the scheduler has had no worker for ``grace`` s (the tasks, and a finished task's result
+        kept by a lost worker, would wait for ever); else note when it lost its last."""
+        nonlocal alone_since
         try:
             workers = len(client.scheduler_info().get("workers", {}))
         except Exception as exc:  # noqa: BLE001
@@ -1074,8 +1061,32 @@ def _dask_completed(client, futures, grace: float):
         elif time.monotonic() - alone_since >= grace:
             raise InternalError(
                 f"the Dask scheduler has had no worker for {grace:g} s (its workers were lost) with "
-                f"{len(pending)} of {len(futures)} tasks unfinished"
+                f"{unfinished} of {len(futures)} tasks unfinished"
             )
+
+    while pending:
+        try:
+            done, pending = wait(pending, timeout=min(1.0, grace), return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            done = set()
+        except Exception as exc:  # noqa: BLE001  (the connection's own error, whatever it is)
+            raise gone(exc) from None
+        for fut in done:
+            if fut.status == "cancelled":  # the client lost its scheduler
+                raise gone(ConnectionError())
+            while True:  # a result held by a worker lost before the fetch is computed again: by a worker, if any
+                try:
+                    res = fut.result(timeout=min(1.0, grace))
+                    break
+                except CancelledError as exc:  # lost between the wait and the fetch (FutureCancelledError)
+                    raise gone(exc) from None
+                except TimeoutError:
+                    still_served(len(pending) + 1)  # this one unfinished again
+            yield res
+        if done or not pending:
+            alone_since = None
+            continue
+        still_served(len(pending))
 
 
 def write_csv(runs: list[dict[str, Any]], fh) -> None:
