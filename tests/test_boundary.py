@@ -1993,7 +1993,7 @@ def test_a_scheduler_lost_while_a_result_is_fetched_is_the_one_line_failure(monk
         def __init__(self, status, error=None, value=None):
             self.status, self.error, self.value = status, error, value
 
-        def result(self):
+        def result(self, timeout=None):  # distributed's signature
             if self.error is not None:
                 raise self.error
             return self.value
