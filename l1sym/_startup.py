@@ -7,7 +7,7 @@ l1sym`` only, handlers that print the one line and leave with 130 / 143 -- nothi
 :func:`release` (what ``main`` does once the command's module is imported) restores Python's own SIGINT handling, so an interrupt from then on goes through ``main``'s ``except KeyboardInterrupt``.  A program
 that imports l1sym as a library keeps its handlers.
 
-A worker process of l1sym's own process pool (:func:`l1sym.simulate.sweep._process_pool` spawns it with
+A worker process of l1sym's own process pool (:func:`l1sym.simulate.sweep._start_pool` spawns it with
 :data:`WORKER_ENV` set to its own pid) ignores SIGINT from the first ``import l1sym`` on -- its parent handles a
 Ctrl-C to the group and stops the pool.  The spawn re-imports the parent's main module (``l1sym.cli``) and the
 task's modules before the pool's initializer runs, seconds of numpy, SciPy and CasADi on a loaded machine, and a

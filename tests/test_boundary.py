@@ -16,6 +16,7 @@ import signal
 import stat
 import tempfile
 import time
+import types
 import warnings
 from pathlib import Path
 
@@ -2158,12 +2159,17 @@ def test_never_more_worker_processes_than_tasks(monkeypatch, asked, draws, cores
 
     started = []
 
-    def pool(pending, children, here, results, bar, fn=None):  # the pool, without spawning: records what it was given
-        started.append(children)
+    def feed(pool, pending, here, results, bar, fn=None):  # the pool, without spawning: this process runs the tasks
         for task in pending:
             here(task)
 
-    monkeypatch.setattr(sweep, "_process_pool", pool)
+    def start(children):  # records how many workers it was asked for
+        started.append(children)
+        return types.SimpleNamespace(taken=False, _processes=children)
+
+    monkeypatch.setattr(sweep, "_start_pool", start)
+    monkeypatch.setattr(sweep, "_feed_pool", feed)
+    monkeypatch.setattr(sweep, "_stop_pool", lambda pool: None)
     monkeypatch.setattr(sweep, "WORKERS_PAY_S", 0.0)  # workers always pay: the pool is reached
     monkeypatch.setattr(sweep.os, "cpu_count", lambda: cores)
     spec = sweep_spec_from_dict(

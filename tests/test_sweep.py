@@ -72,14 +72,46 @@ def _key(res):
 
 
 @pytest.mark.slow
-def test_process_pool_equals_serial_draw_for_draw(seed, monkeypatch):
+@pytest.mark.parametrize("how", ["sized", "timed"])
+def test_process_pool_equals_serial_draw_for_draw(seed, monkeypatch, how):
+    """Both ways to the pool: the sweep's size says that workers pay (spawned before the kits, every task fed to
+    it) or only the first task's time does (that task here, the rest on the pool)."""
     import l1sym.simulate.sweep as sweep
 
-    monkeypatch.setattr(sweep, "WORKERS_PAY_S", 0.0)  # workers however little the work
+    if how == "sized":
+        monkeypatch.setattr(sweep, "WORKERS_PAY_S", 0.0)  # workers however little the work
+    else:
+        monkeypatch.setattr(sweep, "FASTEST_RUN_SAMPLE_S", 0.0)  # the size says nothing
+        monkeypatch.setattr(sweep, "WORKERS_PAY_S", 1e-9)  # the first task's time does
+    seen = []
+    sweep_runs, execute, feed = sweep._sweep_runs, sweep._execute, sweep._feed_pool
+
+    def spy_runs(*args):
+        seen.append(("spawned before the kits", args[-2] is not None))
+        return sweep_runs(*args)
+
+    def spy_execute(tasks, *args, **kwargs):
+        seen.append(("tasks", len(tasks)))
+        return execute(tasks, *args, **kwargs)
+
+    def spy_feed(pool, pending, *args):
+        seen.append(("fed", len(pending)))
+        return feed(pool, pending, *args)
+
+    monkeypatch.setattr(sweep, "_sweep_runs", spy_runs)
+    monkeypatch.setattr(sweep, "_execute", spy_execute)
+    monkeypatch.setattr(sweep, "_feed_pool", spy_feed)
     spec = sweep_spec_from_dict(SPEC)
     a = run_sweep(seed, spec, executor="serial", progress=False)
+    seen.clear()
     b = run_sweep(seed, spec, executor="process", workers=2, progress=False)
     assert b.info["executor"] == "process" and b.info["workers"] == 2 and b.info["executor_note"] is None
+    tasks = dict(seen)["tasks"]
+    assert tasks > 2
+    if how == "sized":
+        assert seen == [("spawned before the kits", True), ("tasks", tasks), ("fed", tasks)]
+    else:
+        assert seen == [("spawned before the kits", False), ("tasks", tasks), ("fed", tasks - 1)]
     assert _key(a) == _key(b)
     # every law sees the same draws (common random numbers)
     th = {(r["point"], r["draw"]): r["theta"] for r in a.runs if r["law"] == "original"}
@@ -113,16 +145,22 @@ def test_a_run_does_not_depend_on_its_batch(seed):
 def test_dask_local_cluster_equals_local_run(seed, monkeypatch):
     import l1sym.simulate.sweep as sweep
 
-    monkeypatch.setattr(sweep, "WORKERS_PAY_S", 0.0)
+    monkeypatch.setattr(sweep, "WORKERS_PAY_S", 0.0)  # the sweep's size says that workers pay: every task to Dask
     distributed = pytest.importorskip("distributed")
     spec = sweep_spec_from_dict({**SPEC, "grid": {}, "draws": 8})
     local = run_sweep(seed, spec, executor="serial", progress=False)
+    seen, on_dask, execute = [], sweep._on_dask, sweep._execute
+    monkeypatch.setattr(sweep, "_execute", lambda tasks, *a, **k: seen.append(len(tasks)) or execute(tasks, *a, **k))
+    monkeypatch.setattr(
+        sweep, "_on_dask", lambda dask, pending, *a: seen.append(len(pending)) or on_dask(dask, pending, *a)
+    )
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
     ) as cluster:
         remote = run_sweep(seed, spec, executor="dask", scheduler=cluster.scheduler_address, progress=False)
     assert remote.info["executor"] == "dask"
     assert _key(local) == _key(remote)
+    assert len(seen) == 2 and seen[0] == seen[1] > 1  # every task sent to the cluster, none run here first
 
 
 def _listener(reply: bytes):
@@ -284,11 +322,6 @@ def test_plant_parameter_draws_equal_the_simulator_on_the_perturbed_plant(seed):
         assert rec["max_u_a"] == pytest.approx(np.max(np.abs(sim.u_a)), rel=1e-7)
 
 
-class _NoBar:
-    def update(self, n):
-        pass
-
-
 def test_a_ctrl_c_while_the_worker_pool_starts_is_raised_not_lost(monkeypatch):
     """SIGINT arriving while the spawned pool starts (seconds on a loaded machine) stops the sweep: the parent holds
     it over the spawn and raises it after; with SIGINT ignored meanwhile, the sweep ran on to its end."""
@@ -296,7 +329,7 @@ def test_a_ctrl_c_while_the_worker_pool_starts_is_raised_not_lost(monkeypatch):
     import os
     import signal
 
-    from l1sym.simulate.sweep import _process_pool
+    from l1sym.simulate.sweep import _start_pool
 
     start = multiprocessing.pool.Pool.__init__
     made = []
@@ -308,7 +341,7 @@ def test_a_ctrl_c_while_the_worker_pool_starts_is_raised_not_lost(monkeypatch):
 
     monkeypatch.setattr(multiprocessing.pool.Pool, "__init__", pool_interrupted_while_starting)
     with pytest.raises(KeyboardInterrupt):
-        _process_pool([{"index": 0}, {"index": 1}], 1, lambda task: None, [None, None], _NoBar(), fn=dict)
+        _start_pool(1)
     assert made, "the interrupt was raised before the pool was made"  # held over Pool(), not raised inside it
     assert all(p._state == "TERMINATE" for p in made)  # then the pool stopped
     assert signal.pthread_sigmask(signal.SIG_BLOCK, set()) == set()  # the parent's mask restored

@@ -94,6 +94,10 @@ VARY = ("f1", "f2", "input_gain", "A_m")
 #: its first task, so less work than this would finish before the workers could help (measured:
 #: reports/performance.md).
 WORKERS_PAY_S = 1.0
+#: Seconds per run-sample below any loop's (the seed loop, the smallest, runs at ~24 ns per run-sample in the lanes
+#: kernel, measured): a sweep whose run-samples at this speed already reach :data:`WORKERS_PAY_S` spawns its workers
+#: before it builds its kits, and they take tasks from the first one on.
+FASTEST_RUN_SAMPLE_S = 10e-9
 #: How long a stopping pool waits for the lock on its task pipe (seconds): a living worker holds it for one read of
 #: a task (~0.5 MB, milliseconds) or until the stop's sentinel reaches it; only a worker killed while holding it
 #: keeps it longer, for ever.
@@ -522,6 +526,26 @@ def _run(
         jit = compiler() is not None
     t_final = spec.t_final or config.simulation.t_final
     workers = workers or os.cpu_count() or 1
+    # a sweep whose size alone says that workers pay spawns them now: their start-up (Python, NumPy, CasADi,
+    # SciPy, l1sym: ~0.7 s) overlaps this process's design and kits, not its tasks (measured)
+    runs = spec.draws * spec.starts() * len(spec.design_points()) * len(spec.laws)
+    pays = runs * sample_count(t_final, config.controller.Ts) * FASTEST_RUN_SAMPLE_S >= WORKERS_PAY_S
+    pool = None
+    if executor == "process" and pays and min(workers - 1, runs - 1) > 0:
+        pool = _start_pool(min(workers - 1, runs - 1))
+    try:
+        return _sweep_runs(
+            config, spec, executor, workers, client, jit, progress, external, t_final, pool, pays and runs > 1
+        )
+    except BaseException:
+        if pool is not None and not pool.taken:  # stopped here unless _execute took it (it stops it then)
+            _stop_pool(pool)
+        raise
+
+
+def _sweep_runs(config, spec, executor, workers, client, jit, progress, external, t_final, pool, sized) -> SweepResult:
+    """:func:`_run` with the workers (if any) already starting: the kits, the tasks and their results (``sized``:
+    the sweep's size says that workers pay, so no first task times it)."""
     tasks: list[dict[str, Any]] = []
     meta: list[dict[str, Any]] = []
     points: list[dict[str, Any]] = []
@@ -566,7 +590,7 @@ def _run(
                     }
                 )
     start = time.perf_counter()
-    results, ran = _execute(tasks, executor, workers, client, progress)
+    results, ran = _execute(tasks, executor, workers, client, progress, pool=pool, sized=sized)
     wall = time.perf_counter() - start
     runs = []
     for res, mt in zip(results, meta):  # (the task's columns as lists once: 40,000 runs' records took 0.5 s so)
@@ -658,6 +682,9 @@ def _worker_start(parent: int) -> None:
     global _WORKER_BLAS
     _WORKER_BLAS = single_blas()  # entered for the worker's life (a bare call of the context manager did nothing)
     _WORKER_BLAS.__enter__()
+    # the draws' exact discretisation (l1sym.zoh) imports it in the first task: 0.3 s, here while the parent still
+    # builds its kits (a pool spawned by _run) rather than when the worker could run its first task
+    import scipy.linalg  # noqa: F401
 
 
 def _work(task: dict[str, Any]) -> int:
@@ -676,6 +703,8 @@ def _execute(
     progress: bool,
     fn=run_task,
     desc: str = "sweep tasks",
+    pool=None,
+    sized: bool = False,
 ) -> tuple[list[Any], dict[str, Any]]:
     """Every task's result (by index) and how they ran: ``{"executor", "workers", "note"}``; ``fn(task)`` is the
     sweep's runs (:func:`~l1sym.simulate.batch.run_task`) or ``l1sym tune``'s analyses of its design points.
@@ -684,7 +713,10 @@ def _execute(
     :data:`WORKERS_PAY_S` (or one process was asked for) the sweep goes on here and ``note`` says why; otherwise
     the rest goes to the executor: ``process`` spawns ``workers - 1`` processes, never more than the tasks left,
     and this one works beside them (it takes tasks from the other end of the queue; ``note`` says when fewer
-    workers than asked were started, or more than the cores), ``dask`` sends them to the cluster.
+    workers than asked were started, or more than the cores), ``dask`` sends them to the cluster.  A ``pool``
+    spawned by the caller (:func:`_run`: a sweep whose size says that workers pay) is fed at once, without the
+    timed first task; it is this function's from then on (stopped on any error, closed at the end).  So is a
+    Dask cluster when the caller says so (``sized``): every task goes to it at once.
     """
     results: list[Any] = [None] * len(tasks)
     bar = _bar(len(tasks), progress, desc)
@@ -694,11 +726,23 @@ def _execute(
         bar.update(1)
 
     ran: dict[str, Any] = {"executor": "serial", "workers": None, "note": None}
+    if pool is not None:
+        pool.taken = True
     try:
         pending = list(tasks)
         if executor == "serial" or not pending:
             for task in pending:
                 here(task)
+            return results, ran
+        if pool is not None:  # spawned by the caller: the sweep's size said that workers pay
+            children = pool._processes
+            ran.update(executor="process", workers=children + 1)
+            _note_workers(ran, workers, children, len(tasks))
+            _feed_pool(pool, pending, here, results, bar, fn)
+            pool = None  # closed and joined
+            return results, ran
+        if executor == "dask" and sized:
+            _on_dask(dask, pending, fn, results, bar, ran)
             return results, ran
         start = time.perf_counter()
         first = pending.pop(0)
@@ -718,26 +762,40 @@ def _execute(
         elif executor == "process":
             # never a process without a task: this one and one per task left at most
             children = min(workers - 1, len(pending))
-            cores = os.cpu_count() or 1
             ran.update(executor="process", workers=children + 1)
-            if children + 1 < workers:
-                ran["note"] = (
-                    f"{children + 1} of the {workers} workers asked for: the sweep had {len(tasks)} tasks "
-                    "(a worker without one is not started)"
-                )
-            elif workers > cores:
-                ran["note"] = f"{workers} workers on {cores} cores, as asked: they share the cores"
-            _process_pool(pending, children, here, results, bar, fn)
+            _note_workers(ran, workers, children, len(tasks))
+            pool = _start_pool(children)
+            _feed_pool(pool, pending, here, results, bar, fn)
+            pool = None  # closed and joined
         else:
-            ran.update(executor="dask", workers=len(dask[0].scheduler_info().get("workers", {})) or None)
-            futures = dask[0].map(fn, pending, pure=False)
-            # (run_sweep's and run_tasks' clients carry the timeout: how long to wait without a worker)
-            for res in _dask_completed(dask[0], futures, dask[2] if len(dask) > 2 else 10.0):
-                results[res["index"]] = res
-                bar.update(1)
+            _on_dask(dask, pending, fn, results, bar, ran)
     finally:
+        if pool is not None:  # an error or a signal while the workers were busy: stop them now, not after their tasks
+            _stop_pool(pool)
         bar.close()
     return results, ran
+
+
+def _on_dask(dask, pending: list[dict[str, Any]], fn, results: list[Any], bar, ran: dict[str, Any]) -> None:
+    """Run ``pending`` on the Dask cluster of ``dask`` (its client, whether it is ours, its timeout)."""
+    ran.update(executor="dask", workers=len(dask[0].scheduler_info().get("workers", {})) or None)
+    futures = dask[0].map(fn, pending, pure=False)
+    # (run_sweep's and run_tasks' clients carry the timeout: how long to wait without a worker)
+    for res in _dask_completed(dask[0], futures, dask[2] if len(dask) > 2 else 10.0):
+        results[res["index"]] = res
+        bar.update(1)
+
+
+def _note_workers(ran: dict[str, Any], workers: int, children: int, tasks: int) -> None:
+    """``ran["note"]`` when fewer workers than asked were started, or more than the cores."""
+    cores = os.cpu_count() or 1
+    if children + 1 < workers:
+        ran["note"] = (
+            f"{children + 1} of the {workers} workers asked for: the sweep had {tasks} tasks "
+            "(a worker without one is not started)"
+        )
+    elif workers > cores:
+        ran["note"] = f"{workers} workers on {cores} cores, as asked: they share the cores"
 
 
 _POOL: list[type] = []
@@ -764,6 +822,8 @@ def _pool_class() -> type:
         import multiprocessing.pool
 
         class Pool(multiprocessing.pool.Pool):
+            taken = False  # set by _execute: from then on it stops the pool on an error
+
             @staticmethod
             def _help_stuff_finish(inqueue, task_handler, size):  # noqa: ARG004
                 inqueue._rlock.acquire(timeout=POOL_LOCK_S)
@@ -775,15 +835,13 @@ def _pool_class() -> type:
     return _POOL[0]
 
 
-def _process_pool(pending: list[dict[str, Any]], children: int, here, results: list[Any], bar, fn=run_task) -> None:
-    """Run ``pending`` on ``children`` spawned processes and this one: the children take tasks from the front of
-    the queue (two each in flight), this process from the back, until none is left.
+def _start_pool(children: int):
+    """A ``multiprocessing.Pool`` of ``children`` spawned workers (:func:`_pool_class`), started with SIGINT
+    blocked.
 
     ``multiprocessing.Pool`` rather than ``concurrent.futures``: on an error, SIGINT or SIGTERM its
     ``terminate()`` stops the workers at once and drains its own task queue, where the executor's feeder thread
-    was measured blocked on a pipe to dead workers, hanging the command after a SIGTERM.  A Pool replaces a worker
-    that died (killed by the out-of-memory killer, say) and would wait for its task for ever; here that is an
-    error.
+    was measured blocked on a pipe to dead workers, hanging the command after a SIGTERM.
     """
     # the workers are spawned with SIGINT blocked: they inherit the mask (fork and exec keep it), so a Ctrl-C to
     # the group reaches the parent only, even a worker still starting its interpreter; the parent holds a Ctrl-C
@@ -797,8 +855,8 @@ def _process_pool(pending: list[dict[str, Any]], children: int, here, results: l
         resource_tracker.ensure_running()
     # and with l1sym._startup.WORKER_ENV naming this process: a worker ignores SIGINT from its first import of l1sym
     # on (the spawn imports l1sym.cli and the task's modules before the initializer runs)
-    pool = None
     marked = os.environ.get(WORKER_ENV)
+    pool = None
     try:
         with signals_held(blocked=(signal.SIGINT,)):
             try:
@@ -811,32 +869,94 @@ def _process_pool(pending: list[dict[str, Any]], children: int, here, results: l
                     os.environ.pop(WORKER_ENV, None)
                 else:
                     os.environ[WORKER_ENV] = marked
-        queue = collections.deque(pending)
-        flying: dict[int, Any] = {}
-        pids = {p.pid for p in getattr(pool, "_pool", [])}
-        while queue or flying:
-            while queue and len(flying) < 2 * children:
-                task = queue.popleft()
-                flying[task["index"]] = pool.apply_async(fn, (task,))
-            for index, job in list(flying.items()):
-                if job.ready():
-                    results[index] = job.get()  # a worker's exception is raised here
-                    del flying[index]
-                    bar.update(1)
-            if queue:
-                here(queue.pop())
-            elif flying:
-                next(iter(flying.values())).wait(0.5)
-                if pids and {p.pid for p in getattr(pool, "_pool", [])} != pids:
-                    raise RuntimeError(
-                        "a sweep worker process died while running (killed, e.g. by the out-of-memory killer?); "
-                        "fewer draws per batch (spec batch) or fewer workers need less memory"
-                    )
-    except BaseException:  # stop the workers now, not after their tasks
+    except BaseException:  # a signal held over the spawn, raised once the pool is made: the workers stop with it
         if pool is not None:
-            pool.terminate()
-            pool.join()
+            _stop_pool(pool)
         raise
+    return pool
+
+
+def _stop_pool(pool) -> None:
+    """Stop the workers now, whatever they are doing."""
+    pool.terminate()
+    pool.join()
+
+
+def _feed_pool(pool, pending: list[dict[str, Any]], here, results: list[Any], bar, fn=run_task) -> None:
+    """Run ``pending`` on ``pool``'s workers and this process: the workers take tasks from the front of the queue,
+    this process from the back, until none is left.  Each worker has two tasks in flight, the one it runs and the
+    next, and a finished task's successor is sent from the pool's result thread at once (sent between this
+    process's own tasks, a worker waited for them: 1.2 s idle in a 5.6 s sweep, measured).  A Pool replaces a
+    worker that died (killed by the out-of-memory killer, say) and would wait for its task for ever; here that is
+    an error.  On any error, SIGINT or SIGTERM the pool is stopped at once (the caller's ``finally``); otherwise it
+    is closed and joined.
+    """
+    import queue as queues  # (only a sweep with workers needs it)
+    import threading
+
+    lock = threading.Lock()
+    left = collections.deque(pending)
+    done: queues.SimpleQueue = queues.SimpleQueue()  # (index, result, exception) of each finished task
+    sent = [0]
+
+    def send() -> None:  # the next task from the front to a worker, if any (main thread and result thread)
+        with lock:
+            if not left:
+                return
+            task = left.popleft()
+            sent[0] += 1
+        index = task["index"]
+        try:
+            pool.apply_async(
+                fn,
+                (task,),
+                callback=lambda res: finished(index, res, None),
+                error_callback=lambda exc: finished(index, None, exc),
+            )
+        except Exception as exc:  # noqa: BLE001  (the pool stopped meanwhile: the main thread raises it)
+            done.put((index, None, exc))
+
+    def finished(index: int, res: Any, exc: BaseException | None) -> None:  # in the pool's result thread
+        done.put((index, res, exc))
+        if exc is None:
+            send()
+
+    def receive(item) -> None:
+        index, res, exc = item
+        if exc is not None:
+            raise exc  # a worker's exception, raised here
+        results[index] = res
+        bar.update(1)
+
+    received = 0
+    pids = {p.pid for p in getattr(pool, "_pool", [])}
+    for _ in range(2 * len(pids or [None])):
+        send()
+    while True:
+        while True:
+            try:
+                item = done.get_nowait()
+            except queues.Empty:
+                break
+            receive(item)
+            received += 1
+        with lock:
+            task = left.pop() if left else None
+            finished_all = task is None and received == sent[0]
+        if task is not None:
+            here(task)
+            continue
+        if finished_all:
+            break
+        try:
+            receive(done.get(timeout=0.5))
+            received += 1
+        except queues.Empty:
+            if pids and {p.pid for p in getattr(pool, "_pool", [])} != pids:
+                raise RuntimeError(
+                    "a sweep worker process died while running (killed, e.g. by the out-of-memory killer?); "
+                    "fewer draws per batch (spec batch) or fewer workers need less memory"
+                ) from None
     pool.close()
     pool.join()
 
