@@ -25,6 +25,7 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -569,6 +570,11 @@ def parallel_section(work: Path) -> dict:
     sweep = L1SYM + ["sweep", "--spec", str(spec_path), "--quiet"]
     out = {"draws": draws}
     out["serial"] = timed_command(sweep + ["--executor", "serial"], work, 3)
+    # the runs' own time, as the command says it ("serial, 10.1 s (...)"): the rest of the command is its start-up
+    # and finish, serial whatever the executor
+    line = subprocess.run(sweep + ["--executor", "serial"], capture_output=True, text=True, cwd=work).stdout
+    found = re.search(r", serial, ([0-9.]+) s \(", line)
+    out["serial_runs"] = float(found.group(1)) if found else None
     out["process"] = timed_command(sweep + ["--executor", "process", "--workers", "2"], work, 3)
     said = subprocess.run(sweep + ["--workers", "2"], capture_output=True, text=True, cwd=work).stdout.splitlines()
     out["process_line"] = said[0]
@@ -769,12 +775,20 @@ def targets(st: dict, seed: dict, size: dict, swp: dict, par: dict, dec: list, m
             )
             continue
         sp = s_med / par[key][0]
+        why = "the serial run is under 10 s here" if s_med < 10 else ""
+        runs = par.get("serial_runs")
+        if not why and runs is not None and runs < s_med:  # Amdahl: the command's own part is serial
+            fixed = s_med - runs
+            why = (
+                f"{fixed:.2g} s of the serial command is its start-up and finish (its runs {runs:.3g} s), serial "
+                f"with any executor: 2 workers give at most {s_med / (fixed + runs / 2):.2f}x"
+            )
         add(
             f"parallel sweep ({par['draws']} x 10^4, {s_med:.3g} s serial), {label}",
             ">= 1.7x serial",
             f"{sp:.2f}x ({par[key][0]:.3g} s)",
             sp >= 1.7 and s_med >= 10,
-            "the serial run is under 10 s here" if s_med < 10 else "",
+            why,
         )
     small = "ran in this process" in swp["note"]
     add(
@@ -800,7 +814,15 @@ def targets(st: dict, seed: dict, size: dict, swp: dict, par: dict, dec: list, m
         worst[1] <= 5,
     )
     if rep["wall"] is not None:
-        add("`l1sym report` (the studies)", "<= 60 s", f"{rep['wall']:.3g} s", rep["wall"] <= 60)
+        total = sum(float(t) for _, t in rep["studies"])
+        add(
+            "`l1sym report` (the studies)",
+            "<= 60 s",
+            f"{rep['wall']:.3g} s",
+            rep["wall"] <= 60,
+            f"its {len(rep['studies'])} studies take {total:.0f} s in all, each serial inside: two cores cannot do them "
+            f"in under {total / 2:.0f} s",
+        )
     js, npz = seed["json"], seed["npz"]
     add(
         f"`--json` of {seed['samples']:.0e} samples",
