@@ -341,3 +341,66 @@ def test_a_fractional_delay_on_the_lateral_original_loop_equals_the_graphs_loop(
     a, b = simulate_config(cfg, "original"), simulate_config(cfg, "original", backend="vm")
     assert a.info["backend"] == "affine" and a.info["loop_states"] > 16
     assert np.max(np.abs(a.u_a - b.u_a)) <= 1e-12 * np.max(np.abs(b.u_a))
+
+
+def _captured_run(cfg):
+    """The affine runner ``simulate_config(cfg)`` ran, with its coefficients, start, inputs and length (caught on
+    the way: a cached build's form has no loop Function to evaluate them again)."""
+    from l1sym.simulate import affine
+
+    seen: dict = {}
+    simulate, load = affine.AffineRunner.simulate, affine.AffineRunner.load
+
+    def spy(self, z0, samples, inputs, **kw):
+        seen.update(run=self, z0=z0, samples=samples, inputs=inputs)
+        return simulate(self, z0, samples, inputs, **kw)
+
+    def spy_load(self, coefficients):
+        seen["coefficients"] = coefficients
+        return load(self, coefficients)
+
+    affine.AffineRunner.simulate, affine.AffineRunner.load = spy, spy_load
+    try:
+        res = simulate_config(cfg)
+    finally:
+        affine.AffineRunner.simulate, affine.AffineRunner.load = simulate, load
+    assert res.info["backend"] == "affine" and "run" in seen
+    return seen
+
+
+@pytest.mark.parametrize(
+    "case, decimate, rows",
+    [("forced", 1, None), ("forced", 7, None), ("noisy", 3, [0, 1, 2, 3]), ("diverging", 1, None)],
+)
+def test_one_run_loop_gives_the_batch_loops_doubles(seed, monkeypatch, case, decimate, rows):
+    """The kernel's own loop for one run (``one_run``: a batch of one, rows kept) against its batch loop (a batch of
+    two runs of the same coefficients, each the same doubles as the other): every row, the last state and the
+    divergence sample bit for bit, run in one call and in calls of 1,001 samples (a call boundary inside the
+    decimation, calls of odd length), with a forcing input (a time-varying f1), a noisy sensor's samples among the
+    inputs, rows a whole block (4 of them) or a partial last block (all 7), and a run that diverges (60 ms delay)."""
+    from l1sym.simulate import affine
+
+    cfg = {
+        "forced": seed.replace(uncertainty={"f1": "0.05*sin(2*t)"}, simulation={"t_final": 4.0}),
+        "noisy": seed.replace(sensor={"noise_std": 0.01}, simulation={"t_final": 4.0}),
+        "diverging": seed.replace(uncertainty={"input_delay": 0.06}, simulation={"t_final": 6.0}),
+    }[case]
+    seen = _captured_run(cfg)
+    form, k, inputs = seen["run"].form, seen["samples"], seen["inputs"]
+    assert (form.n_f > 0) == (case == "forced")
+    z0 = np.asarray(seen["z0"], dtype=float).reshape(-1)
+    coefficients = seen["coefficients"]
+    out = {}
+    for calls in ("one", "short"):
+        if calls == "short":
+            monkeypatch.setattr(affine, "SIMULATE_CALL", 0)  # calls of the runner's chunk
+        for batch in (1, 2):
+            run = AffineRunner(form, coefficients, 1001, batch=batch, rows=rows, n_x=seen["run"].n_x)
+            out[calls, batch] = run.simulate(np.tile(z0[:, None], (1, batch)), k, inputs, decimate=decimate)
+    z_one, rows_one, bad_one = out["one", 1]
+    assert rows_one.shape == (1, -(-k // decimate), 7 if rows is None else 4)
+    assert (bad_one[0] > 0) == (case == "diverging")
+    for (calls, batch), (z, r, bad) in out.items():
+        for j in range(batch):
+            assert np.array_equal(r[j], rows_one[0], equal_nan=True), (calls, batch, j)
+            assert np.array_equal(z[:, j], z_one[:, 0]) and bad[j] == bad_one[0], (calls, batch, j)

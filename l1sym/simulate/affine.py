@@ -51,6 +51,11 @@ BLOCK = 4
 LANES = 4
 #: Per-run metrics of :meth:`AffineRunner.metrics`, in the kernel's layout (see ``affine_kernel.c``).
 _METRICS = 6
+#: Run-samples per kernel call of :meth:`AffineRunner.simulate` (at least the runner's chunk): its rows go straight
+#: into the result, so a call is bounded only by its inputs (8 bytes a sample per reference entry) and by how long a
+#: Ctrl-C waits (~2 ms).  At 8,192 samples a call, the calls' Python (the inputs of each, the ctypes call) cost 8.6
+#: ns a sample of the seed run, 3.3 at 65,536 (measured).
+SIMULATE_CALL = 1 << 16
 
 
 def padding(n_z: int) -> int:
@@ -356,6 +361,7 @@ class AffineRunner:
         lanes_fn.argtypes = lanes_args
         lanes_fn.restype = None
         self._fn, self._lanes_fn, self._pd, self._pl, self._pi = fn, lanes_fn, p_d, p_l, p_i
+        self._w_ptr = self._ptr(self._w)
         self._lanes: tuple | None = None
         if coefficients is not None:
             self.load(coefficients)
@@ -382,6 +388,12 @@ class AffineRunner:
         rows[:, :, -1] = e.reshape(runs, form.n_row)
         self._state = _pack(state, nzp // BLOCK)
         self._rowmat = _pack(rows[:, self.rows], -(-self.n_row // BLOCK))
+        # the kernel's coefficient arguments, made once (a ctypes cast costs microseconds, per call)
+        self._coef_ptrs = tuple(
+            self._ptr(a, kind)
+            for pack in (self._state, self._rowmat)
+            for a, kind in zip(pack, (self._pl, self._pi, None))
+        )
         self._lanes = None  # each run its own coefficients, for metrics: the lanes kernel's packing too
         if self.lanes and self.per_run and not self.schur:
             self._lanes = _pack_lanes(state, rows[:, self.rows], nzp // BLOCK, -(-self.n_row // BLOCK))
@@ -394,8 +406,10 @@ class AffineRunner:
         total = sum(v.nbytes + c.nbytes for _, c, v in (self._state, self._rowmat))
         return int(total // runs)
 
-    def _ptr(self, a: np.ndarray | None, kind=None):
-        return None if a is None else a.ctypes.data_as(kind or self._pd)
+    def _ptr(self, a, kind=None):
+        if a is None or not isinstance(a, np.ndarray):  # None, or already a ctypes pointer
+            return a
+        return a.ctypes.data_as(kind or self._pd)
 
     def _to_kernel(self, z: np.ndarray) -> np.ndarray:
         """(batch, n_z) loop states in the kernel's coordinates."""
@@ -416,9 +430,8 @@ class AffineRunner:
         return self._from_kernel(self._w[:, 0, : self.form.n_z]).T.copy()
 
     def _call(self, K, k0, R, F, bad, *, nx=0, bound=np.inf, out=None, every=1, kept=0, metrics=None, last=-1):
-        """One kernel call over samples ``k0 .. k0 + K - 1`` (``R``, ``F``: their rows, sample-major)."""
-        ptr, col, val = self._state
-        rptr, rcol, rval = self._rowmat
+        """One kernel call over samples ``k0 .. k0 + K - 1`` (``R``, ``F``: their rows, sample-major; ``bad`` and
+        ``out`` arrays or their ctypes pointers)."""
         ym, ym_run, r_out, met = metrics if metrics is not None else (None, 0, None, None)
         self._fn(
             K,
@@ -426,15 +439,10 @@ class AffineRunner:
             int(self.per_run),
             k0,
             last,
-            self._ptr(ptr, self._pl),
-            self._ptr(col, self._pi),
-            self._ptr(val),
-            self._ptr(rptr, self._pl),
-            self._ptr(rcol, self._pi),
-            self._ptr(rval),
+            *self._coef_ptrs,
             self._ptr(R),
             self._ptr(F),
-            self._ptr(self._w),
+            self._w_ptr,
             self._ptr(bad, self._pl),
             nx,
             bound,
@@ -476,21 +484,24 @@ class AffineRunner:
     def simulate(self, z0, samples: int, inputs, *, decimate: int = 1, watch: bool = True):
         """A whole run (``batch`` runs side by side): ``(z_end, rows, bad)``.
 
-        ``inputs(s, e)`` gives ``[t, r(, c)]`` of samples ``s .. e - 1`` as columns (a chunk at a time); ``rows``
-        is (batch, kept samples, n_row) with the rows of samples ``0, K, 2K, ...``; with ``watch`` a run stops at
-        the first sample where a plant state leaves :data:`l1sym.tolerances.DIVERGED` or is not finite (that
-        sample's row is kept, the later ones are NaN) and ``bad`` holds that sample per run (-1: none).
+        ``inputs(s, e)`` gives ``[t, r(, c)]`` of samples ``s .. e - 1`` as columns (a kernel call at a time: at
+        least the chunk, and :data:`SIMULATE_CALL` run-samples); ``rows`` is (batch, kept samples, n_row) with the
+        rows of samples ``0, K, 2K, ...``; with ``watch`` a run stops at the first sample where a plant state leaves
+        :data:`l1sym.tolerances.DIVERGED` or is not finite (that sample's row is kept, the later ones are NaN) and
+        ``bad`` holds that sample per run (-1: none).
         """
         kept = -(-samples // decimate)
         rows = np.empty((self.batch, kept, self.n_row))
         bad = np.full(self.batch, -1, dtype=np.int64)
         self._set_state(z0)
-        for s in range(0, samples, self.chunk):
-            e = min(s + self.chunk, samples)
+        step = max(self.chunk, SIMULATE_CALL // self.batch)
+        nx = self.n_x if watch else 0
+        rows_ptr, bad_ptr = self._ptr(rows), self._ptr(bad, self._pl)
+        for s in range(0, samples, step):
+            e = min(s + step, samples)
             cols = inputs(s, e)
             R, F = self._inputs(e - s, cols[1], cols[2] if len(cols) > 2 else None)
-            nx = self.n_x if watch else 0
-            self._call(e - s, s, R, F, bad, nx=nx, bound=DIVERGED, out=rows, every=decimate, kept=kept)
+            self._call(e - s, s, R, F, bad_ptr, nx=nx, bound=DIVERGED, out=rows_ptr, every=decimate, kept=kept)
             if np.all(bad >= 0):
                 break
         for j in np.flatnonzero(bad >= 0):
