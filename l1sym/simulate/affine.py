@@ -485,10 +485,10 @@ class AffineRunner:
         """A whole run (``batch`` runs side by side): ``(z_end, rows, bad)``.
 
         ``inputs(s, e)`` gives ``[t, r(, c)]`` of samples ``s .. e - 1`` as columns (a kernel call at a time: at
-        least the chunk, and :data:`SIMULATE_CALL` run-samples); ``rows`` is (batch, kept samples, n_row) with the
-        rows of samples ``0, K, 2K, ...``; with ``watch`` a run stops at the first sample where a plant state leaves
-        :data:`l1sym.tolerances.DIVERGED` or is not finite (that sample's row is kept, the later ones are NaN) and
-        ``bad`` holds that sample per run (-1: none).
+        least the chunk, and :data:`SIMULATE_CALL` run-samples; ``t`` may be None: the kernel does not read it);
+        ``rows`` is (batch, kept samples, n_row) with the rows of samples ``0, K, 2K, ...``; with ``watch`` a run
+        stops at the first sample where a plant state leaves :data:`l1sym.tolerances.DIVERGED` or is not finite (that
+        sample's row is kept, the later ones are NaN) and ``bad`` holds that sample per run (-1: none).
         """
         kept = -(-samples // decimate)
         rows = np.empty((self.batch, kept, self.n_row))

@@ -470,15 +470,21 @@ def _execute(
         r = reference(slice(s, e)) + built.trim_output
         return np.arange(s, e) * Ts, block[:, lay["y"]], r, block[:, lay["u_a"]], block[:, lay["sigma_hat"]]
 
-    def inputs(s: int, e: int) -> list[np.ndarray]:
-        t = np.arange(s, e) * Ts
+    def loop_r(s: int, e: int) -> np.ndarray:
         r = reference(slice(s, e))
         if built.noise is not None:  # a noisy sensor's samples ride after the reference (the loop's r input)
             r = np.hstack([r, built.noise(s, e)])
-        cols = [t.reshape(1, -1), r.T]
+        return r.T
+
+    def inputs(s: int, e: int) -> list[np.ndarray]:
+        t = np.arange(s, e) * Ts
+        cols = [t.reshape(1, -1), loop_r(s, e)]
         if built.forcing is not None:  # c_k = int_0^Ts e^{A (Ts - s)} g(t_k + s) ds, per chunk
             cols.append(forcing_samples(*built.forcing, t, Ts).T)
         return cols
+
+    def kernel_inputs(s: int, e: int) -> list[np.ndarray | None]:  # the affine kernel does not read t
+        return [None, *inputs(s, e)[1:]] if built.forcing is not None else [None, loop_r(s, e)]
 
     diverged: list[int] = []
 
@@ -494,7 +500,7 @@ def _execute(
 
     # decimation and the divergence watch inside the kernel (a run measured as it streams goes chunk by chunk)
     if built.backend == "affine" and stream is None and beside is None:
-        _, rows, bad = built.run.simulate(built.z0, k, inputs, decimate=decimate)
+        _, rows, bad = built.run.simulate(built.z0, k, kernel_inputs, decimate=decimate)
         diverged = [int(bad[0])] if bad[0] >= 0 else []
         done = diverged[0] + 1 if diverged else k
     else:
