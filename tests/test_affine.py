@@ -376,8 +376,9 @@ def test_one_run_loop_gives_the_batch_loops_doubles(seed, monkeypatch, case, dec
     """The kernel's own loop for one run (``one_run``: a batch of one, rows kept) against its batch loop (a batch of
     two runs of the same coefficients, each the same doubles as the other): every row, the last state and the
     divergence sample bit for bit, run in one call and in calls of 1,001 samples (a call boundary inside the
-    decimation, calls of odd length), with a forcing input (a time-varying f1), a noisy sensor's samples among the
-    inputs, rows a whole block (4 of them) or a partial last block (all 7), and a run that diverges (60 ms delay)."""
+    decimation, calls of odd length; a forced loop runs in calls of its chunk, 1,001, either way), with a forcing
+    input (a time-varying f1), a noisy sensor's samples among the inputs, rows a whole block (4 of them) or a partial
+    last block (all 7), and a run that diverges (60 ms delay)."""
     from l1sym.simulate import affine
 
     cfg = {

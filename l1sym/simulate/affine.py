@@ -54,7 +54,8 @@ _METRICS = 6
 #: Run-samples per kernel call of :meth:`AffineRunner.simulate` (at least the runner's chunk): its rows go straight
 #: into the result, so a call is bounded only by its inputs (8 bytes a sample per reference entry) and by how long a
 #: Ctrl-C waits (~2 ms).  At 8,192 samples a call, the calls' Python (the inputs of each, the ctypes call) cost 8.6
-#: ns a sample of the seed run, 3.3 at 65,536 (measured).
+#: ns a sample of the seed run, 3.3 at 65,536 (measured).  A forced loop keeps its chunk: the quadrature of its
+#: forcing (:func:`l1sym.plant.sampling.forcing_samples`) holds 64 bytes a sample per forced state.
 SIMULATE_CALL = 1 << 16
 
 
@@ -485,16 +486,16 @@ class AffineRunner:
         """A whole run (``batch`` runs side by side): ``(z_end, rows, bad)``.
 
         ``inputs(s, e)`` gives ``[t, r(, c)]`` of samples ``s .. e - 1`` as columns (a kernel call at a time: at
-        least the chunk, and :data:`SIMULATE_CALL` run-samples; ``t`` may be None: the kernel does not read it);
-        ``rows`` is (batch, kept samples, n_row) with the rows of samples ``0, K, 2K, ...``; with ``watch`` a run
-        stops at the first sample where a plant state leaves :data:`l1sym.tolerances.DIVERGED` or is not finite (that
-        sample's row is kept, the later ones are NaN) and ``bad`` holds that sample per run (-1: none).
+        least the chunk, and :data:`SIMULATE_CALL` run-samples unforced; ``t`` may be None: the kernel does not read
+        it); ``rows`` is (batch, kept samples, n_row) with the rows of samples ``0, K, 2K, ...``; with ``watch`` a
+        run stops at the first sample where a plant state leaves :data:`l1sym.tolerances.DIVERGED` or is not finite
+        (that sample's row is kept, the later ones are NaN) and ``bad`` holds that sample per run (-1: none).
         """
         kept = -(-samples // decimate)
         rows = np.empty((self.batch, kept, self.n_row))
         bad = np.full(self.batch, -1, dtype=np.int64)
         self._set_state(z0)
-        step = max(self.chunk, SIMULATE_CALL // self.batch)
+        step = self.chunk if self.form.n_f else max(self.chunk, SIMULATE_CALL // self.batch)
         nx = self.n_x if watch else 0
         rows_ptr, bad_ptr = self._ptr(rows), self._ptr(bad, self._pl)
         for s in range(0, samples, step):
