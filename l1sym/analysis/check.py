@@ -55,7 +55,15 @@ from .check_results import (
 )
 from .integrity import loop_consistency, model_consistency, require_consistent
 from .l1norm import MAX_STATES, l1_finite, l1_norm
-from .linearize import AnalysisPoint, LinearLoops, analysed_plant, law_loops, unscheduled_kind
+from .linearize import (  # analysis_record, inside_schedule: margins shares them, from linearize (no check import)
+    AnalysisPoint,
+    LinearLoops,
+    analysed_plant,
+    analysis_record,
+    inside_schedule,
+    law_loops,
+    unscheduled_kind,
+)
 
 __all__ = [
     "output_leakage",
@@ -712,30 +720,6 @@ def check_config(
             "simulator flies it"
         )
     return dataclasses.replace(report, warnings=tuple(seen), plant_record=plant_record(config, design))
-
-
-def analysis_record(plant, at: AnalysisPoint) -> dict[str, Any]:
-    """The ``analysis`` entry of check and margins: what was analysed and where it was linearised (``given``:
-    a state asked for, ``trim``: a nonlinear plant's, ``equilibrium``: the one found)."""
-    how = "given" if at.x is not None else ("trim" if plant.nonlinear is not None else "equilibrium")
-    return {
-        "nominal": at.nominal,
-        "operating_point_t": at.t,
-        "state_given": at.x is not None,
-        "operating_point": how,
-    }
-
-
-def inside_schedule(at: float | None, design: ScheduledDesign) -> float:
-    """``at`` as a value of the scheduled design's variable, inside its range."""
-    assert design.p_range is not None  # a scheduled design has its range
-    lo, hi = design.p_range
-    if not (isinstance(at, (int, float)) and np.isfinite(at) and lo <= at <= hi):
-        raise ConfigError(
-            f"at must be a value of {design.variable} in the design's range [{lo:g}, {hi:g}]; got {at!r}",
-            parameter="at",
-        )
-    return float(at)
 
 
 def _complex(pair_list) -> np.ndarray:

@@ -23,6 +23,7 @@ Sign convention of the broken loop: ``L(z)`` is returned for *negative* feedback
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 import warnings
 from dataclasses import dataclass
@@ -37,7 +38,7 @@ from ..design.build import design_from_config
 from ..design.expressions import jump_distances, jump_sites, kinks_at
 from ..design.graph import ScheduledDesign
 from ..errors import ConfigError, ConfigTypeError, DimensionError, RealisationError, UnstableRealisationWarning
-from ..plant.sampling import PlantMatrices, plant_matrices
+from ..plant.sampling import PlantMatrices, plant_matrices, whole_sample
 from ..plant.signals import no_uncertainty
 from ..plant.true_plant import TruePlant, true_plant, true_plant_from_config
 from ..simulate.loop import loop_function
@@ -56,6 +57,8 @@ __all__ = [
     "linearize",
     "linearize_config",
     "law_loops",
+    "analysis_record",
+    "inside_schedule",
     "frozen_in_time",
     "loop_jumps",
     "DISCRETE_BREAKS",
@@ -688,10 +691,17 @@ class LinearLoops:
         return self._continuous()[3]
 
     def with_delay(self, tau) -> LinearLoops:
-        """The same loop with another input delay (one, or one per channel), the plant discretised again."""
+        """The same loop with another input delay (one, or one per channel), the plant discretised again (the
+        whole sample's ``e^{A Ts}``, ``Phi(Ts)`` once per loop: they do not depend on the delay)."""
         A, B_v, B_r, B_d = self._continuous()
-        P = plant_matrices(A, B_v, B_r, B_d, self.Ts, tau, measured=self.n)
+        P = plant_matrices(A, B_v, B_r, B_d, self.Ts, tau, measured=self.n, whole=self._whole_sample)
         return dataclasses.replace(self, plant=P, tau=tau)
+
+    @functools.cached_property
+    def _whole_sample(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(e^{A Ts}, Phi(Ts))`` of the continuous plant (:func:`l1sym.plant.sampling.whole_sample`), once: the
+        exact delay margin asks :meth:`with_delay` for ~36 delays per channel."""
+        return whole_sample(self._continuous()[0], self.Ts)
 
     @property
     def Ts(self) -> float:
@@ -926,6 +936,30 @@ def analysed_plant(config: Config, design: ScheduledDesign, at: AnalysisPoint) -
     """The true plant of ``config`` on ``design`` as ``at`` asks for it (the design model alone when nominal)."""
     plant = true_plant_from_config(config, design)
     return plant.without_uncertainty() if at.nominal else plant
+
+
+def analysis_record(plant, at: AnalysisPoint) -> dict[str, Any]:
+    """The ``analysis`` entry of check and margins: what was analysed and where it was linearised (``given``:
+    a state asked for, ``trim``: a nonlinear plant's, ``equilibrium``: the one found)."""
+    how = "given" if at.x is not None else ("trim" if plant.nonlinear is not None else "equilibrium")
+    return {
+        "nominal": at.nominal,
+        "operating_point_t": at.t,
+        "state_given": at.x is not None,
+        "operating_point": how,
+    }
+
+
+def inside_schedule(at: float | None, design: ScheduledDesign) -> float:
+    """``at`` as a value of the scheduled design's variable, inside its range."""
+    assert design.p_range is not None  # a scheduled design has its range
+    lo, hi = design.p_range
+    if not (isinstance(at, (int, float)) and np.isfinite(at) and lo <= at <= hi):
+        raise ConfigError(
+            f"at must be a value of {design.variable} in the design's range [{lo:g}, {hi:g}]; got {at!r}",
+            parameter="at",
+        )
+    return float(at)
 
 
 class LawLoop(NamedTuple):

@@ -64,10 +64,17 @@ from .allmargin import (
 )
 from .allmargin import verify_margins as _verify_margins
 from .allmargin.siso import ESTIMATE_NOTE
-from .check import analysis_record, inside_schedule
 from .hybrid import hybrid_margins, verify_hybrid
 from .integrity import loop_consistency, model_consistency, require_consistent
-from .linearize import AnalysisPoint, LinearLoops, analysed_plant, law_loops, unscheduled_kind
+from .linearize import (
+    AnalysisPoint,
+    LinearLoops,
+    analysed_plant,
+    analysis_record,
+    inside_schedule,
+    law_loops,
+    unscheduled_kind,
+)
 from .requirements import attach_requirements
 
 __all__ = [

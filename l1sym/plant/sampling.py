@@ -39,6 +39,7 @@ __all__ = [
     "delayed_zoh",
     "PlantMatrices",
     "plant_matrices",
+    "whole_sample",
     "forcing_samples",
     "integrator_step",
     "default_substeps",
@@ -151,7 +152,9 @@ class PlantMatrices:
     Ts: float
 
 
-def plant_matrices(A, B_v, B_r, B_d, Ts: float, tau=0.0, *, measured: int | None = None) -> PlantMatrices:
+def plant_matrices(
+    A, B_v, B_r, B_d, Ts: float, tau=0.0, *, measured: int | None = None, whole=None
+) -> PlantMatrices:
     """One sampled plant with its delay line as states (the linearisation's form), a delay per input channel.
 
     Parameters
@@ -163,6 +166,9 @@ def plant_matrices(A, B_v, B_r, B_d, Ts: float, tau=0.0, *, measured: int | None
         delay is discretised by :func:`delayed_zoh`.
     measured : int, optional
         The leading states ``C_x`` selects (default all): the plant's own, when actuator states follow them.
+    whole : (Ad, Phi), optional
+        ``(e^{A Ts}, Phi(Ts))`` of this ``A`` and ``Ts`` if the caller has them (:func:`whole_sample`: they do not
+        depend on the delay; the exact delay margin rebuilds one plant for dozens of delays).
     """
     A, B_v, B_r, B_d = (np.asarray(M, dtype=float) for M in (A, B_v, B_r, B_d))
     n, m = B_v.shape
@@ -170,7 +176,7 @@ def plant_matrices(A, B_v, B_r, B_d, Ts: float, tau=0.0, *, measured: int | None
     splits = [split_delay(float(x), Ts) for x in taus]
     L = max(d + (1 if delta > 0 else 0) for d, delta in splits) if m else 0
     N = n + L * m
-    Ad, Phi = (M[0] for M in zoh_matrices(A[None], Ts))
+    Ad, Phi = whole_sample(A, Ts) if whole is None else whole
     P = np.zeros((N, N))
     P[:n, :n] = Ad
     B_u = np.zeros((N, m))
@@ -192,6 +198,12 @@ def plant_matrices(A, B_v, B_r, B_d, Ts: float, tau=0.0, *, measured: int | None
     B_fd[:n] = Phi @ B_d
     C_x = np.hstack([np.eye(n), np.zeros((n, L * m))])[: n if measured is None else measured]
     return PlantMatrices(A=P, B_u=B_u, B_r=B_rd, B_f=B_fd, C_x=C_x, lags=L, Ts=Ts)
+
+
+def whole_sample(A, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(e^{A Ts}, Phi(Ts))`` of one plant, as :func:`plant_matrices` computes them (its ``whole``)."""
+    Ad, Phi = zoh_matrices(np.asarray(A, dtype=float)[None], Ts)
+    return Ad[0], Phi[0]
 
 
 def forcing_samples(A: np.ndarray, g: ca.Function, t: np.ndarray, Ts: float, *, nodes: int = GAUSS_NODES) -> np.ndarray:
