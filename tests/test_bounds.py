@@ -373,3 +373,25 @@ def test_check_bounds_are_the_bounds_computed_law_by_law_the_slow_way(monkeypatc
         }
     assert sum(v is not None for law in fast for v in fast[law]["norms"].values()) >= 12  # norms really computed
     _same(fast, slow)
+
+
+@pytest.mark.parametrize("cols", [1, 2, 3, 5])
+def test_fast_row_reductions_are_numpys_doubles(cols):
+    """The desired peak's and run_bounds' reductions (column by column, one temporary) give numpy's own doubles:
+    NaN kept, -0.0 read as 0.0, inf kept."""
+    from l1sym.analysis.bounds import _largest_abs, _largest_difference, _row_max
+
+    rng = np.random.default_rng(cols)
+    a = rng.normal(size=(4000, cols)) * 10.0 ** rng.integers(-300, 300, size=(4000, cols))
+    a[5, 0], a[7, -1], a[9] = np.nan, -np.inf, -0.0
+    b = rng.normal(size=a.shape)
+    assert np.array_equal(_row_max(np.abs(a)), np.max(np.abs(a), axis=1), equal_nan=True)
+    assert np.max(np.abs(a), axis=1).tobytes() == _row_max(np.abs(a)).tobytes()
+    for x, y in ((a, b), (b, a), (b[10:], b[:-10])):
+        ref = float(np.max(np.abs(x - y)))
+        assert _largest_difference(x, y) == ref or (math.isnan(ref) and math.isnan(_largest_difference(x, y)))
+    for x in (a, b, a[9:10], -b, np.full((3, cols), -0.0)):
+        ref, got = float(np.max(np.abs(x))), _largest_abs(x)
+        assert math.copysign(1.0, got) == math.copysign(1.0, ref) and (
+            got == ref or (math.isnan(ref) and math.isnan(got))
+        )

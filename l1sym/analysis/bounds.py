@@ -355,12 +355,36 @@ def _desired_peak(model: DesignModel, config, plant, Ts: float) -> float:
         return [t.reshape(1, -1), np.asarray(r_of(t), dtype=float).T]
 
     def on_chunk(s, rows):
-        n = model.n
-        peak = alpha_1m * np.max(np.abs(rows[:, :n]), axis=1) + br * np.max(np.abs(rows[:, n:]), axis=1)
+        a = np.abs(rows)
+        peak = alpha_1m * _row_max(a[:, : model.n]) + br * _row_max(a[:, model.n :])
         worst[0] = max(worst[0], float(np.max(peak)))
 
     run_recursion(step, x0, inputs, k, decimate=0, on_chunk=on_chunk)
     return float(worst[0] + np.max(np.abs(plant.trim)))
+
+
+def _row_max(a: np.ndarray) -> np.ndarray:
+    """``np.max(a, axis=1)`` of a few columns, column by column (the same doubles: a maximum is exact, a NaN kept):
+    numpy's reduction along a row of two or three values is several times slower than an elementwise maximum over
+    the rows (the desired peak takes it for every sample of a run)."""
+    if a.shape[1] == 0:
+        return np.max(a, axis=1)  # numpy's own error for an empty row
+    out = a[:, 0].copy()
+    for j in range(1, a.shape[1]):
+        np.maximum(out, a[:, j], out=out)
+    return out
+
+
+def _largest_abs(a: np.ndarray) -> float:
+    """``float(np.max(np.abs(a)))`` from the largest and minus the smallest entry (the same double, NaN kept; abs:
+    +0.0 for an array of -0.0): no temporary of the array's size."""
+    return abs(float(max(np.max(a), -np.min(a))))
+
+
+def _largest_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """``float(np.max(np.abs(a - b)))`` with one temporary (a run's rows: 10^6 and more)."""
+    d = np.subtract(a, b)
+    return float(np.max(np.abs(d, out=d)))
 
 
 # -- the bound -------------------------------------------------------------------------------------------------
@@ -608,12 +632,10 @@ def run_bounds(
             decimate=decimate,
         )
         x_ref, u_ref = ref.x_ref, ref.u_ref
-        dx = float(np.max(np.abs(x_ref[valid] - result.x[valid]))) if result.x[valid].size else None
-        du = float(np.max(np.abs(u_ref[valid] - result.u[valid]))) if result.u[valid].size else None
-        largest = {
-            "x": float(np.max(np.abs(result.x[valid]))) if result.x[valid].size else 0.0,
-            "u": float(np.max(np.abs(result.u[valid]))) if result.u[valid].size else 0.0,
-        }
+        x, u = result.x[valid], result.u[valid]  # views (valid is a slice)
+        dx = _largest_difference(x_ref[valid], x) if x.size else None
+        du = _largest_difference(u_ref[valid], u) if u.size else None
+        largest = {"x": _largest_abs(x) if x.size else 0.0, "u": _largest_abs(u) if u.size else 0.0}
     metrics.update(x_ref_deviation=dx, u_ref_deviation=du)
     record = bounds.to_dict()
     for key, dev, gamma, big in (

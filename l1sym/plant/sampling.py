@@ -152,9 +152,7 @@ class PlantMatrices:
     Ts: float
 
 
-def plant_matrices(
-    A, B_v, B_r, B_d, Ts: float, tau=0.0, *, measured: int | None = None, whole=None
-) -> PlantMatrices:
+def plant_matrices(A, B_v, B_r, B_d, Ts: float, tau=0.0, *, measured: int | None = None, whole=None) -> PlantMatrices:
     """One sampled plant with its delay line as states (the linearisation's form), a delay per input channel.
 
     Parameters

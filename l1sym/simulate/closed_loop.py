@@ -786,7 +786,8 @@ def desired_deviation(
     decimate = int(result.info.get("decimate", 1))
     x0 = plant.trim if config.simulation.x0 is None else config.simulation.x0
     y_M = desired_output(plant, reference_function(config.reference, plant.m), k, result.Ts, x0, decimate=decimate)
-    d = np.abs(result.y[result.valid()] - y_M[result.valid()])
+    d = np.subtract(result.y[result.valid()], y_M[result.valid()], out=y_M[result.valid()])  # y_M's own rows
+    np.abs(d, out=d)
     if not d.size:
         return {"peak_deviation": None, "iae_deviation": None}
     return {"peak_deviation": float(np.max(d)), "iae_deviation": float(np.sum(d) * result.Ts * decimate)}
