@@ -229,6 +229,72 @@ def test_a_repeated_run_builds_nothing_and_gives_the_same_doubles(seed, tmp_path
         assert other.info["build_cache"] == "miss"
 
 
+@pytest.mark.parametrize("tau", [0.0, 0.0004])
+def test_a_repeated_files_run_designs_nothing_and_writes_the_same_files(tau, tmp_path, monkeypatch):
+    """``simulate --npz --json`` of a config run before (run_cache.store_files): the desired response, the bound's
+    record and the L1 reference system come from the kernels kept with the build -- the design, the controller,
+    the true plant and the L1 norms are made to fail -- and the files are those of the first run, bit for bit (the
+    arrays) and number for number (the JSON but its timings); with an input delay the reference system is not
+    defined and the record alone is kept.  A damaged entry is a miss (designed again, the same files); a decimated
+    run keeps none."""
+    from cases import to_toml
+
+    import l1sym.analysis.bounds as bounds
+    import l1sym.commands.simulate as command
+    import l1sym.design.build as build
+    import l1sym.io.results as results
+    import l1sym.simulate.closed_loop as cl
+    from l1sym.cli import main
+    from l1sym.config import default_config
+
+    monkeypatch.setenv("L1SYM_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)
+    cfg = default_config().replace(simulation={"t_final": 1.0}, uncertainty={"input_delay": tau})
+    (tmp_path / "c.toml").write_text(to_toml(cfg.as_document()))
+
+    def run(tag, *extra):
+        assert main(["simulate", "c.toml", "--npz", f"{tag}.npz", "--json", f"{tag}.json", *extra]) == 0
+        doc = json.loads((tmp_path / f"{tag}.json").read_text())
+        doc.pop("info")
+        with np.load(tmp_path / f"{tag}.npz") as z:
+            return doc, {k: z[k] for k in z.files}
+
+    def fail(*args, **kwargs):
+        raise AssertionError("built again")
+
+    first = run("first")
+    (entry,) = (tmp_path / "cache").glob(f"{run_cache.FILES_ENTRY}-*.npz")
+    with monkeypatch.context() as m:
+        for module, name in (
+            (command, "design_from_config"),
+            (build, "design_from_config"),
+            (bounds, "design_from_config"),
+            (results, "design_from_config"),
+            (bounds, "controller_from_config"),
+            (bounds, "true_plant_from_config"),
+            (bounds, "law_bounds"),
+            (bounds, "reference_response"),
+            (cl, "true_plant_from_config"),
+            (cl, "desired_output"),
+        ):
+            m.setattr(module, name, fail)
+        second = run("second")
+    again = [second]
+    if tau:  # (one of the two: a fast test's CPU)
+        entry.write_bytes(entry.read_bytes()[:300])
+        again.append(run("third"))
+    for doc, arrays in again:
+        assert doc == first[0]
+        assert sorted(arrays) == sorted(first[1]) and ("x_ref" in arrays) == (tau == 0.0)
+        for k, a in arrays.items():
+            assert a.dtype == first[1][k].dtype and a.tobytes() == first[1][k].tobytes(), k
+    assert "bound_ratio" in first[0]["metrics"] and first[0]["bounds"]["applies"] == (tau == 0.0)
+    if tau:
+        entry.unlink()
+        run("decimated", "--decimate", "7")
+        assert not list((tmp_path / "cache").glob(f"{run_cache.FILES_ENTRY}-*.npz"))
+
+
 def test_a_damaged_build_entry_is_a_miss_and_is_written_again(seed, tmp_path, monkeypatch):
     import l1sym.simulate.closed_loop as cl
 

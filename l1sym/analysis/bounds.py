@@ -33,6 +33,7 @@ holds only if ``rho = rho_r + gamma_x`` stays inside it, and says so.
 
 from __future__ import annotations
 
+import json
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -50,7 +51,7 @@ from ..errors import DimensionError, RealisationError
 from ..plant.sampling import sample_count
 from ..plant.signals import reference_function
 from ..plant.true_plant import true_plant_from_config
-from ..simulate.reference import reference_defined, reference_response, run_recursion
+from ..simulate.reference import reference_defined, reference_from_kept, reference_response, run_recursion
 from ..step.builder import controller_from_config
 from ..zoh import zoh_matrices
 from .assumptions import _depends, assumption_1, assumption_2
@@ -375,6 +376,15 @@ def _row_max(a: np.ndarray) -> np.ndarray:
     return out
 
 
+def _as_json(doc: dict[str, Any]) -> dict[str, Any] | None:
+    """``doc`` through JSON (a fresh copy, as a cache gives it back; floats exactly, inf and NaN kept), or None
+    when it is not JSON (then it is not kept)."""
+    try:
+        return json.loads(json.dumps(doc, allow_nan=True))
+    except (TypeError, ValueError):
+        return None
+
+
 def _largest_abs(a: np.ndarray) -> float:
     """``float(np.max(np.abs(a)))`` from the largest and minus the smallest entry (the same double, NaN kept; abs:
     +0.0 for an array of -0.0): no temporary of the array's size."""
@@ -580,13 +590,17 @@ def bounds_config(config, laws=None) -> dict[str, Any]:
 
 
 def run_bounds(
-    config, law: str, result, *, design=None
+    config, law: str, result, *, design=None, keep: dict | None = None, kept: dict | None = None
 ) -> tuple[dict[str, np.ndarray] | None, dict[str, Any], dict[str, Any]]:
     """The reference rows of a run and what ``simulate`` reports about its bound (``design``: the config's
     :class:`~l1sym.design.graph.ScheduledDesign` when the caller has built it).  A decimated run of
     ``simulate_config(..., deviations=True)`` flew the reference system beside it and measured the deviations at
     every sample (``result.deviations``): they and its kept rows are used, the undecimated run's doubles; otherwise
-    the reference system is flown here and compared on the run's rows.
+    the reference system is flown here and compared on the run's rows.  ``keep`` (a dict) receives what gives
+    these three again without a design -- the bound's record (``bounds``) and what flies the reference system
+    (``reference``: :func:`~l1sym.simulate.reference.reference_response`'s ``keep``, None where it is not defined)
+    -- when they are numbers only (a run not streamed, a reference system the affine kernel runs); ``kept``, such a
+    dict, is used instead of the design, the controller and the L1 norms (the same doubles).
 
     Returns
     -------
@@ -604,45 +618,58 @@ def run_bounds(
         "x_ref_deviation": None,
         "u_ref_deviation": None,
     }
-    design = design_from_config(config) if design is None else design
-    if design.scheduled:
-        return None, metrics, TheoremBounds(law=law, applies=False, reasons=("a scheduled (LTV) design",)).to_dict()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        controller = controller_from_config(config, law, design=design)
-    plant = true_plant_from_config(config, design)
-    bounds = law_bounds(config, design, plant, controller)
-    if reference_defined(plant, controller):
-        return None, metrics, bounds.to_dict()
+    k = sample_count(config.simulation.t_final, config.controller.Ts)
+    decimate = int(result.info.get("decimate", 1))
     valid = result.valid()
     streamed = (getattr(result, "deviations", None) or {}).get("reference")
+    if kept is not None:  # the record and the reference system's kernel of this config and law, kept before
+        record = dict(json.loads(json.dumps(kept["bounds"])))  # a fresh copy: the notes below are appended to it
+        if kept["reference"] is None:
+            return None, metrics, record
+        m = int(kept["reference"]["m"])
+        ref = reference_from_kept(kept["reference"], reference_function(config.reference, m), k, decimate=decimate)
+    else:
+        design = design_from_config(config) if design is None else design
+        if design.scheduled:
+            return None, metrics, TheoremBounds(law=law, applies=False, reasons=("a scheduled (LTV) design",)).to_dict()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            controller = controller_from_config(config, law, design=design)
+        plant = true_plant_from_config(config, design)
+        record = law_bounds(config, design, plant, controller).to_dict()
+        if reference_defined(plant, controller):
+            if keep is not None and streamed is None and _as_json(record) is not None:
+                keep.update(bounds=_as_json(record), reference=None)
+            return None, metrics, record
+        if streamed is None:
+            ref_keep: dict | None = {} if keep is not None else None
+            ref = reference_response(
+                plant,
+                controller,
+                reference_function(config.reference, plant.m),
+                k,
+                x0=config.simulation.x0,
+                decimate=decimate,
+                keep=ref_keep,
+            )
+            if keep is not None and ref_keep and _as_json(record) is not None:
+                keep.update(bounds=_as_json(record), reference=ref_keep)
     if streamed is not None:  # measured at every sample while the run streamed (simulate_config deviations=True)
         x_ref, u_ref = streamed["x_ref"], streamed["u_ref"]
         dx, du = streamed["x_ref_deviation"], streamed["u_ref_deviation"]
         largest = {"x": streamed["x_max"], "u": streamed["u_max"]}
     else:
-        k = sample_count(config.simulation.t_final, config.controller.Ts)
-        decimate = int(result.info.get("decimate", 1))
-        ref = reference_response(
-            plant,
-            controller,
-            reference_function(config.reference, plant.m),
-            k,
-            x0=config.simulation.x0,
-            decimate=decimate,
-        )
         x_ref, u_ref = ref.x_ref, ref.u_ref
         x, u = result.x[valid], result.u[valid]  # views (valid is a slice)
         dx = _largest_difference(x_ref[valid], x) if x.size else None
         du = _largest_difference(u_ref[valid], u) if u.size else None
         largest = {"x": _largest_abs(x) if x.size else 0.0, "u": _largest_abs(u) if u.size else 0.0}
     metrics.update(x_ref_deviation=dx, u_ref_deviation=du)
-    record = bounds.to_dict()
     for key, dev, gamma, big in (
-        ("bound_ratio", dx, bounds.gamma_x, largest["x"]),
-        ("bound_ratio_u", du, bounds.gamma_u, largest["u"]),
+        ("bound_ratio", dx, record["gamma_x"], largest["x"]),
+        ("bound_ratio_u", du, record["gamma_u"], largest["u"]),
     ):
-        if not bounds.applies or dev is None or gamma is None:
+        if not record["applies"] or dev is None or gamma is None:
             continue
         floor = ROUNDING * max(1.0, big)
         if gamma > floor:

@@ -1,6 +1,8 @@
 """``l1sym simulate``: one closed-loop run of a case, its summary and (``--json``, ``--npz``, ``--mat``) its rows with
 the L1 reference system and the theorem's bounds, or (``--plot``) its figure.  A plain run of a cached build designs
-nothing (the plant's record comes with the run: :attr:`l1sym.simulate.closed_loop.SimulationResult.plant_record`)."""
+nothing (the plant's record comes with the run: :attr:`l1sym.simulate.closed_loop.SimulationResult.plant_record`);
+nor does a repeated undecimated run with files (the desired response, the bound and the reference system kept beside
+the build: :func:`l1sym.simulate.run_cache.store_files`)."""
 
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from ..io.plots import plot_runs
 from ..io.results import run_record
 from ..io.text import format_simulation
 from ..plant.sampling import sample_count
+from ..simulate import run_cache
 from ..simulate.closed_loop import MAX_RESULT_BYTES, RESULT_ROWS, check_run_size, result_bytes, simulate_config
 from ..simulate.sweep import desired_for_run
 from .common import load_case, plot_target, say, session
@@ -41,21 +44,42 @@ def handle(args, out) -> int:
     if args.mat:
         _mat_guard(config, args.decimate)
     written = bool(args.json or args.npz or args.mat)  # the files that carry the metrics and the rows
+    external = sil_step(args)
+    # the files' desired response, bound and reference system of an undecimated run, kept beside the run's build
+    # (run_cache.store_files): a repeated run flies them from the kernels kept, no design built
+    files_key = (
+        run_cache.key(config, law)
+        if written and not args.plot and args.decimate == 1 and external is None and config.sensor is None
+        else None
+    )
+    kept = run_cache.load_files(files_key) if files_key is not None else None
     # the files' reference system and the plot's y_M need the design; a plain run's summary needs only the plant's
     # record, which the run carries (a cached build's: no design built)
-    design = design_from_config(config) if written or args.plot else None
+    design = design_from_config(config) if (written or args.plot) and kept is None else None
     start = time.perf_counter()
-    result = simulate_config(
-        config, law, decimate=args.decimate, design=design, external=sil_step(args), deviations=written
-    )
+    result = simulate_config(config, law, decimate=args.decimate, design=design, external=external, deviations=written)
     wall = time.perf_counter() - start
-    head, tail = run_record(config, design, law, result, deviation=written)
+    keep_desired: dict | None = {} if files_key is not None and kept is None else None
+    keep_bounds: dict | None = {} if keep_desired is not None else None
+    head, tail = run_record(
+        config,
+        design,
+        law,
+        result,
+        deviation=written,
+        keep=keep_desired,
+        kept=None if kept is None else kept["desired"],
+    )
     rows = {k: getattr(result, k) for k in RESULT_ROWS}
     if written:  # the L1 reference system beside the run, and the theorem's bound
-        reference, bound_metrics, bounds = run_bounds(config, law, result, design=design)
+        reference, bound_metrics, bounds = run_bounds(
+            config, law, result, design=design, keep=keep_bounds, kept=None if kept is None else kept["bounds"]
+        )
         rows.update(reference or {})
         tail["metrics"].update(bound_metrics)
         tail = {**tail, "bounds": bounds}
+    if files_key is not None and keep_desired and keep_bounds and "bounds" in keep_bounds:
+        run_cache.store_files(files_key, keep_desired, keep_bounds)
     if args.json:
         with out.open(args.json) as fh:
             write_run_json(fh, head, rows, tail)

@@ -17,7 +17,14 @@ __all__ = ["run_record", "sweep_record"]
 
 
 def run_record(
-    config: Config, design: ScheduledDesign | None, law: str, result: SimulationResult, *, deviation: bool = True
+    config: Config,
+    design: ScheduledDesign | None,
+    law: str,
+    result: SimulationResult,
+    *,
+    deviation: bool = True,
+    keep: dict | None = None,
+    kept: dict | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The keys of ``l1sym simulate --json`` other than the rows, as ``(head, tail)``.
 
@@ -35,6 +42,9 @@ def run_record(
         Include ``metrics.peak_deviation`` and ``iae_deviation`` (the desired response flown beside the run:
         :func:`~l1sym.simulate.closed_loop.desired_deviation`, 0.3 s per 10^6 samples, so only when reported; of
         every sample when the run was made with ``simulate_config(..., deviations=True)``).
+    keep, kept : dict, optional
+        :func:`~l1sym.simulate.closed_loop.desired_deviation`'s: what flies the desired response again without a
+        design is put in ``keep``; ``kept`` is flown instead (``simulate``'s files cache).
 
     Returns
     -------
@@ -44,7 +54,7 @@ def run_record(
     """
     metrics = run_metrics(result, t0=config.reference.t0, signal=config.reference.signal)
     if deviation:
-        metrics.update(desired_deviation(config, result, design=design))
+        metrics.update(desired_deviation(config, result, design=design, keep=keep, kept=kept))
     if result.noise_effect is not None:  # a noisy [sensor]: what its noise costs the actuator
         metrics["noise"] = result.noise_effect
     if design is None and result.plant_record is not None:

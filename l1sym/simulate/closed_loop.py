@@ -37,7 +37,14 @@ from .external import ExternalRunner
 from .loop import MODES, loop_function, plant_jacobians_at, row_layout
 from .metrics import FullRateMetrics, diverged_index
 from .noise import noise_effect
-from .reference import PairwiseSum, desired_output, desired_stream, reference_defined, reference_response
+from .reference import (
+    PairwiseSum,
+    desired_from_kept,
+    desired_output,
+    desired_stream,
+    reference_defined,
+    reference_response,
+)
 from .runner import CHUNK, CHUNK_VM, backend_for, chunk_function, run_chunks
 
 __all__ = [
@@ -772,20 +779,33 @@ def _cached_build(key: str, k: int) -> _Built | None:
 
 
 def desired_deviation(
-    config: Config, result: SimulationResult, *, design: ScheduledDesign | None = None
+    config: Config,
+    result: SimulationResult,
+    *,
+    design: ScheduledDesign | None = None,
+    keep: dict | None = None,
+    kept: dict | None = None,
 ) -> dict[str, float | None]:
     """``peak_deviation`` and ``iae_deviation`` of a run: ``max |y - y_M|`` and its integral over the samples
     before any divergence, ``y_M`` the desired response (paper Eq. 2; the sweep's metrics of the same names).  A
     decimated run of ``simulate_config(..., deviations=True)`` measured them at every sample as it ran (the doubles
     of the undecimated run); other decimated results are measured on their kept rows.  ``design``: the config's,
-    when the caller has built it."""
+    when the caller has built it.  ``keep`` (a dict) receives what flies ``y_M`` again without a design
+    (:func:`~l1sym.simulate.reference.desired_output`'s ``keep``, and ``m``); ``kept``, such a dict, is flown instead
+    of building the plant (the same doubles)."""
     if result.deviations is not None and "desired" in result.deviations:  # measured at every sample as it ran
         return dict(result.deviations["desired"])
-    plant = true_plant_from_config(config, design)
     k = sample_count(config.simulation.t_final, result.Ts)
     decimate = int(result.info.get("decimate", 1))
-    x0 = plant.trim if config.simulation.x0 is None else config.simulation.x0
-    y_M = desired_output(plant, reference_function(config.reference, plant.m), k, result.Ts, x0, decimate=decimate)
+    if kept is not None:
+        y_M = desired_from_kept(kept, reference_function(config.reference, int(kept["m"])), k, decimate=decimate)
+    else:
+        plant = true_plant_from_config(config, design)
+        x0 = plant.trim if config.simulation.x0 is None else config.simulation.x0
+        r_of = reference_function(config.reference, plant.m)
+        y_M = desired_output(plant, r_of, k, result.Ts, x0, decimate=decimate, keep=keep)
+        if keep:
+            keep["m"] = plant.m
     d = np.subtract(result.y[result.valid()], y_M[result.valid()], out=y_M[result.valid()])  # y_M's own rows
     np.abs(d, out=d)
     if not d.size:

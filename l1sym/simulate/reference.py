@@ -38,7 +38,7 @@ from ..plant.signals import no_uncertainty
 from ..plant.true_plant import TruePlant, true_plant
 from ..step.builder import Controller
 from ..zoh import zoh_matrices
-from .affine import AffineRunner, affine_chunk, affine_coefficients, kernel_available
+from .affine import AffineLoop, AffineRunner, affine_chunk, affine_coefficients, kernel_available
 from .loop import plant_jacobians_at
 from .runner import CHUNK_VM, BufferedCall, chunk_function, run_chunks
 
@@ -50,19 +50,34 @@ __all__ = [
     "desired_response",
     "desired_output",
     "desired_stream",
+    "desired_from_kept",
+    "reference_from_kept",
+    "kept_runner",
     "ChunkStream",
     "PairwiseSum",
 ]
 
 
-def _recursion_runner(step: ca.Function, samples: int):
-    """``(run, chunk)``: the affine kernel when the step is affine, else the step ``mapaccum``ed in CasADi's VM."""
+def _recursion_runner(step: ca.Function, samples: int, kept: dict | None = None):
+    """``(run, chunk)``: the affine kernel when the step is affine, else the step ``mapaccum``ed in CasADi's VM.
+    ``kept`` (a dict) receives an affine step's :func:`kept_recursion` entries (``coefficients``, ``sizes``)."""
     form = affine_coefficients(step) if kernel_available() else None
     if form is not None:
         chunk = min(samples, affine_chunk(form.n_z))
-        return AffineRunner(form, form.evaluate(), chunk), chunk
+        coefficients = form.evaluate()
+        if kept is not None:
+            kept.update(coefficients=coefficients, sizes=(form.n_z, form.n_r, form.n_row, form.n_f))
+        return AffineRunner(form, coefficients, chunk), chunk
     chunk = min(samples, CHUNK_VM)
     return chunk_function(step, chunk, backend="vm"), chunk
+
+
+def kept_runner(kept: dict, samples: int) -> tuple[AffineRunner, int]:
+    """``(run, chunk)`` of an affine recursion from what :func:`_recursion_runner` put in ``kept`` (its kernel
+    coefficients and sizes, as a cache keeps them): the runner it built, so a run gives its doubles."""
+    n_z, n_r, n_row, n_f = (int(v) for v in kept["sizes"])
+    chunk = min(samples, affine_chunk(n_z))
+    return AffineRunner(AffineLoop(None, n_z, n_r, n_row, n_f), tuple(kept["coefficients"]), chunk), chunk
 
 
 class ChunkStream:
@@ -176,16 +191,24 @@ class PairwiseSum:
         return tree(self.n) if self.n else 0.0
 
 
-def run_recursion(step: ca.Function, z0, inputs, samples: int, *, decimate: int = 1, on_chunk=None) -> np.ndarray:
+def run_recursion(
+    step: ca.Function | None, z0, inputs, samples: int, *, decimate: int = 1, on_chunk=None, kept: dict | None = None
+) -> np.ndarray:
     """``z_{k+1}, row_k = step(z_k, t_k, r_k[, c_k])`` over ``samples``, run by the simulator's own runners (the
     affine kernel when the step is affine, else the step ``mapaccum``ed in CasADi's VM, chunk by chunk through
     :func:`l1sym.simulate.runner.run_chunks`), keeping every ``decimate``-th row (``decimate = 0``: none).
 
     ``inputs(s, e)`` gives the inputs of samples ``s .. e-1`` as arrays with a column per sample;
-    ``on_chunk(s, rows)`` (rows ``(e - s) x row``) sees every chunk, kept or not.
+    ``on_chunk(s, rows)`` (rows ``(e - s) x row``) sees every chunk, kept or not.  ``kept``: with a ``step``, a
+    dict that receives an affine step's kernel coefficients and sizes; without one (``step`` None), what such a
+    dict received, run instead of a step (:func:`kept_runner`: the same doubles, no CasADi graph built).
     """
     run: AffineRunner | BufferedCall
-    run, chunk = _recursion_runner(step, samples)
+    if step is None:
+        assert kept is not None  # no step: the kept kernel's
+        run, chunk = kept_runner(kept, samples)
+    else:
+        run, chunk = _recursion_runner(step, samples, kept)
 
     def watch(s, rows):
         if on_chunk is not None:
@@ -258,7 +281,15 @@ def _reference_functions(plant: TruePlant, controller: Controller):
 
 
 def reference_response(
-    plant: TruePlant, controller: Controller, r_of, samples: int, *, x0=None, decimate: int = 1, stream: bool = False
+    plant: TruePlant,
+    controller: Controller,
+    r_of,
+    samples: int,
+    *,
+    x0=None,
+    decimate: int = 1,
+    stream: bool = False,
+    keep: dict | None = None,
 ):
     """Fly the reference system of ``controller``'s law on ``plant`` (see the module docstring).
 
@@ -277,6 +308,10 @@ def reference_response(
     stream : bool
         Run nothing yet: return ``(ChunkStream, integrator)``, the reference system to be run beside a run, its
         rows ``[x_ref; u_ref; u_a,ref]`` of every sample (``ChunkStream``).
+    keep : dict, optional
+        Receives, for an exact-ZOH reference system with a constant forcing run by the affine kernel, what
+        :func:`reference_from_kept` flies it from again (the kernel's coefficients, the initial state, the forcing:
+        numbers only, as a cache keeps them); left empty otherwise.
 
     Returns
     -------
@@ -322,8 +357,26 @@ def reference_response(
 
     if stream:
         return ChunkStream(step, z, inputs, samples), method
-    out = run_recursion(step, z, inputs, samples, decimate=decimate)
+    record: dict | None = {} if keep is not None and affine and not varies else None
+    out = run_recursion(step, z, inputs, samples, decimate=decimate, kept=record)
+    if keep is not None and record and "coefficients" in record:
+        keep.update(record, z0=z, c0=c0, n=n, m=m, Ts=Ts, method=method)
     return ReferenceRun(out[:, :n], out[:, n : n + m], out[:, n + m :], method)
+
+
+def reference_from_kept(kept: dict, r_of, samples: int, *, decimate: int = 1) -> ReferenceRun:
+    """:func:`reference_response` flown from what its ``keep`` received (no plant, controller or CasADi graph):
+    the same kernel, coefficients, inputs and chunks, so the same doubles."""
+    n, m, Ts = int(kept["n"]), int(kept["m"]), float(kept["Ts"])
+    c0 = np.asarray(kept["c0"], dtype=float)
+
+    def inputs(s, e):
+        t = np.arange(s, e) * Ts
+        r = np.asarray(r_of(t), dtype=float).reshape(e - s, m)
+        return [t.reshape(1, -1), r.T, np.tile(c0, (e - s, 1)).T]
+
+    out = run_recursion(None, kept["z0"], inputs, samples, decimate=decimate, kept=kept)
+    return ReferenceRun(out[:, :n], out[:, n : n + m], out[:, n + m :], str(kept["method"]))
 
 
 # -- the desired response (paper Eq. 2) ---------------------------------------------------------------------
@@ -365,15 +418,26 @@ def desired_stream(plant: TruePlant, r_of, samples: int, Ts: float, x0) -> tuple
     return ChunkStream(step, np.asarray(x0, dtype=float) - x_off, inputs, samples), y_off
 
 
-def _desired_run(plant: TruePlant, Ts: float, x0, command, samples: int, decimate: int) -> np.ndarray:
+def _desired_run(
+    plant: TruePlant | None, Ts: float, x0, command, samples: int, decimate: int, keep: dict | None = None
+) -> np.ndarray:
     """``y_M`` of one start, chunk by chunk (:func:`desired_step`, :func:`run_recursion`); ``command(s, e)`` gives
-    the command of samples ``s .. e-1`` as ``(e - s) x m``."""
-    step, x_off, y_off = desired_step(plant, Ts)
+    the command of samples ``s .. e-1`` as ``(e - s) x m``.  ``keep``: as :func:`desired_output`'s; with ``plant``
+    None, a ``keep`` filled before, flown again (:func:`desired_from_kept`)."""
 
     def inputs(s, e):
         return [(np.arange(s, e) * Ts).reshape(1, -1), np.asarray(command(s, e), dtype=float).T]
 
-    return run_recursion(step, np.asarray(x0, dtype=float) - x_off, inputs, samples, decimate=decimate) + y_off
+    if plant is None:
+        assert keep is not None  # desired_from_kept
+        return run_recursion(None, keep["z0"], inputs, samples, decimate=decimate, kept=keep) + keep["y_off"]
+    step, x_off, y_off = desired_step(plant, Ts)
+    z0 = np.asarray(x0, dtype=float) - x_off
+    record: dict | None = {} if keep is not None else None
+    out = run_recursion(step, z0, inputs, samples, decimate=decimate, kept=record) + y_off
+    if keep is not None and record and "coefficients" in record:
+        keep.update(record, z0=z0, y_off=np.asarray(y_off, dtype=float), Ts=Ts)
+    return out
 
 
 def desired_response(plant: TruePlant, r: np.ndarray, Ts: float, x0: np.ndarray) -> np.ndarray:
@@ -387,7 +451,16 @@ def desired_response(plant: TruePlant, r: np.ndarray, Ts: float, x0: np.ndarray)
     return _desired_run(plant, Ts, x0, lambda s, e: r[s:e], r.shape[0], 1)
 
 
-def desired_output(plant: TruePlant, r_of, samples: int, Ts: float, x0, *, decimate: int = 1) -> np.ndarray:
+def desired_output(
+    plant: TruePlant, r_of, samples: int, Ts: float, x0, *, decimate: int = 1, keep: dict | None = None
+) -> np.ndarray:
     """``y_M`` at every ``decimate``-th sample of a run of ``samples``, in chunks (a long run's reference is never
-    held whole); ``r_of(t)`` gives the command (len(t) x m)."""
-    return _desired_run(plant, Ts, x0, lambda s, e: r_of(np.arange(s, e) * Ts), samples, decimate)
+    held whole); ``r_of(t)`` gives the command (len(t) x m).  ``keep`` (a dict) receives, for a step the affine
+    kernel runs, what :func:`desired_from_kept` flies it from again (numbers only, as a cache keeps them)."""
+    return _desired_run(plant, Ts, x0, lambda s, e: r_of(np.arange(s, e) * Ts), samples, decimate, keep)
+
+
+def desired_from_kept(kept: dict, r_of, samples: int, *, decimate: int = 1) -> np.ndarray:
+    """:func:`desired_output` flown from what its ``keep`` received (no plant or CasADi graph): the same doubles."""
+    Ts = float(kept["Ts"])
+    return _desired_run(None, Ts, None, lambda s, e: r_of(np.arange(s, e) * Ts), samples, decimate, kept)

@@ -10,6 +10,10 @@ field, in the typed config's canonical document: :func:`key`) and the law, l1sym
 numerical libraries; :func:`load` gives them back, so a repeated run of the same config builds nothing (the
 kernel's library is cached by its shape: :func:`l1sym.simulate.cache.library`).  A changed config, another law,
 an edited l1sym or a new NumPy / SciPy / CasADi is another key.
+
+Beside a build, under the same key, :func:`store_files` keeps what the files of ``simulate --json/--npz/--mat``
+need beyond the run (:data:`FILES_ENTRY`): the desired response's and the L1 reference system's kernel coefficients
+and the bound's record, so a repeated run with files designs nothing either (:func:`load_files`).
 """
 
 from __future__ import annotations
@@ -25,10 +29,12 @@ import scipy
 
 from .cache import load_arrays, store_arrays
 
-__all__ = ["key", "load", "store", "ENTRY"]
+__all__ = ["key", "load", "store", "load_files", "store_files", "ENTRY", "FILES_ENTRY"]
 
 #: The cache entries' name prefix (and the format's version: a new layout is a new name).
 ENTRY = "l1sym_run_v3"
+#: The prefix of the entries that give a run's files their rows and numbers beyond the run (:func:`store_files`).
+FILES_ENTRY = "l1sym_files_v1"
 
 
 @lru_cache(maxsize=1)
@@ -88,3 +94,61 @@ def load(key_: str) -> tuple[tuple[np.ndarray, ...], dict[str, int], np.ndarray,
     if [c.shape for c in coefficients] != shapes or z0.shape != (nz,):
         return None
     return coefficients, sizes, z0, info
+
+
+_COEFFICIENTS = ("M", "N", "b", "C", "D", "e")
+
+
+def store_files(key_: str, desired: dict, bounds: dict) -> bool:
+    """Keep what a run's ``--json`` / ``--npz`` / ``--mat`` need beyond the run, under the build's ``key_``: the
+    desired response's kernel (``desired``: :func:`l1sym.simulate.closed_loop.desired_deviation`'s ``keep``) and
+    the bound's record with the L1 reference system's kernel (``bounds``: :func:`l1sym.analysis.bounds.run_bounds`'
+    ``keep``) -- numbers and text only.  A repeated run of the config flies both from them: no design, controller
+    or L1 norm is computed again (the same doubles)."""
+    arrays: dict[str, np.ndarray] = {}
+    info: dict = {"bounds": bounds["bounds"]}
+    for name, part in (("desired", desired), ("reference", bounds["reference"])):
+        if part is None:
+            info[name] = None
+            continue
+        for k, a in zip(_COEFFICIENTS, part["coefficients"]):
+            arrays[f"{name}_{k}"] = np.asarray(a, dtype=float)
+        vectors = ("z0", "y_off") if name == "desired" else ("z0", "c0")
+        for k in vectors:
+            arrays[f"{name}_{k}"] = np.asarray(part[k], dtype=float)
+        info[name] = {k: v for k, v in part.items() if k not in _COEFFICIENTS + vectors + ("coefficients",)}
+        info[name]["sizes"] = [int(v) for v in part["sizes"]]
+    try:
+        arrays["info"] = np.array(json.dumps(info, allow_nan=True))
+    except (TypeError, ValueError):
+        return False
+    return store_arrays(FILES_ENTRY, key_, arrays)
+
+
+def load_files(key_: str) -> dict | None:
+    """What :func:`store_files` kept under ``key_``: ``{"desired": ..., "bounds": {"bounds": record, "reference":
+    ...}}`` in the shapes the two ``keep`` dicts had, or None (a miss: absent, damaged or another layout)."""
+    arrays = load_arrays(FILES_ENTRY, key_)
+    if arrays is None:
+        return None
+    try:
+        info = json.loads(str(arrays["info"]))
+        parts: dict = {}
+        for name, vectors in (("desired", ("z0", "y_off")), ("reference", ("z0", "c0"))):
+            meta = info[name]
+            if meta is None:
+                parts[name] = None
+                continue
+            coefficients = tuple(np.asarray(arrays[f"{name}_{k}"], dtype=float) for k in _COEFFICIENTS)
+            n_z, n_row = int(meta["sizes"][0]), int(meta["sizes"][2])
+            if coefficients[0].shape != (n_z, n_z) or coefficients[3].shape[:1] != (n_row,):
+                return None
+            parts[name] = {**meta, "coefficients": coefficients}
+            parts[name].update({k: np.asarray(arrays[f"{name}_{k}"], dtype=float) for k in vectors})
+            if parts[name]["z0"].shape != (n_z,):
+                return None
+        if parts["desired"] is None:
+            return None
+        return {"desired": parts["desired"], "bounds": {"bounds": info["bounds"], "reference": parts["reference"]}}
+    except (KeyError, ValueError, TypeError):
+        return None
