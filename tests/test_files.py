@@ -50,3 +50,35 @@ def test_blocks_and_views(monkeypatch):
     for view in (base, base[:, 1:4], base[::3, ::-2], base[:, 0]):  # non-contiguous views as the results are
         np.testing.assert_array_equal(_read_back(view), _expected(view))
     assert _read_back(np.zeros((0, 3))).size == 0
+
+
+def test_write_npz_is_numpys_savez_byte_for_byte(monkeypatch):
+    """io.files.write_npz writes the file numpy.savez writes (the members' times fixed): C-ordered arrays and views
+    from their own buffers, the rest (Fortran order, objects, structured, strings) through numpy's writer."""
+    import time
+    import zipfile
+
+    from l1sym.io.files import write_npz
+
+    monkeypatch.setattr(time, "localtime", lambda *a: time.struct_time((2026, 1, 2, 3, 4, 5, 0, 2, 0)))
+    rng = np.random.default_rng(0)
+    big = rng.normal(size=(3000, 5))
+    arrays = {
+        "a": big,
+        "view": big[:, 1:3],
+        "fortran": np.asfortranarray(big),
+        "scalar": np.float64(3.5),
+        "empty": np.zeros((0, 3)),
+        "ints": np.arange(7),
+        "flags": np.array([True, False]),
+        "complex": rng.normal(size=4) + 1j,
+        "text": np.array(["ab", "c"]),
+        "objects": np.array([1, "x"], dtype=object),
+        "record": np.zeros(3, dtype=[("x", "f8"), ("y", "i4")]),
+        "long_shape": np.zeros((1,) * 20),
+    }
+    ours, theirs = io.BytesIO(), io.BytesIO()
+    write_npz(ours, arrays)
+    np.savez(theirs, **arrays)
+    assert ours.getvalue() == theirs.getvalue()
+    assert zipfile.ZipFile(ours).namelist() == [f"{k}.npy" for k in arrays]

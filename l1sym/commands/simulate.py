@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from ..analysis.bounds import run_bounds
 from ..design.build import design_from_config
 from ..errors import EXIT_OK, ConfigError
-from ..io.files import write_run_json
+from ..io.files import write_npz, write_run_json
 from ..io.mat import MAT_MAX_BYTES, run_struct, write_mat
 from ..io.plots import plot_runs
 from ..io.results import run_record
@@ -85,7 +83,7 @@ def handle(args, out) -> int:
             write_run_json(fh, head, rows, tail)
     if args.npz:
         with out.open(args.npz, "wb") as fh:
-            np.savez(fh, **rows)
+            write_npz(fh, rows)
     if args.mat:
         with out.open(args.mat, "wb") as fh:
             write_mat(fh, "run", run_struct(head, rows, tail))

@@ -17,11 +17,13 @@ simulation arrays streamed row block by row block (:func:`write_rows_json`).
 from __future__ import annotations
 
 import errno
+import io
 import json
 import os
 import shutil
 import stat
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -45,6 +47,7 @@ __all__ = [
     "write_json_atomic",
     "write_rows_json",
     "write_run_json",
+    "write_npz",
     "TEMP_SUFFIX",
     "kind_of",
 ]
@@ -456,3 +459,36 @@ def write_json_atomic(path: str | Path, data: Any) -> Path:
         out.write_json(path, data)
         out.commit()
     return path
+
+
+def write_npz(fh: IO, arrays: dict[str, np.ndarray]) -> None:
+    """``numpy.savez(fh, **arrays)``: the same file but for the members' times (a stored zip64 zip of one ``.npy``
+    member per array, in order, each with numpy's header), each C-ordered array's bytes handed to the zip from
+    the array itself -- ``savez`` copies every 16 MiB of a run's ~100 MB into a bytes object first.  An array whose
+    header numpy writes in another format version, a Fortran-ordered or an object array goes through numpy's own
+    writer (:func:`numpy.lib.format.write_array`)."""
+    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key, value in arrays.items():
+            a = np.asanyarray(value)
+            with zf.open(key + ".npy", "w", force_zip64=True) as fid:
+                header = _npy_header(a)
+                if header is None:
+                    np.lib.format.write_array(fid, a, allow_pickle=True)
+                    continue
+                fid.write(header)
+                if a.size:
+                    fid.write(np.ascontiguousarray(a).data.cast("B"))
+
+
+def _npy_header(a: np.ndarray) -> bytes | None:
+    """The version 1.0 ``.npy`` header numpy writes for ``a`` (its choice for a plain C-ordered array whose header
+    fits), or None where numpy's own writer is to be used."""
+    fortran = a.flags.f_contiguous and not a.flags.c_contiguous
+    if fortran or a.dtype.hasobject or not type(a.dtype)._legacy or a.dtype.names is not None:
+        return None
+    out = io.BytesIO()
+    try:
+        np.lib.format.write_array_header_1_0(out, np.lib.format.header_data_from_array_1_0(a))
+    except ValueError:  # too long for version 1.0: numpy writes 2.0
+        return None
+    return out.getvalue()
