@@ -562,6 +562,35 @@ def _dask_cluster(workers: int):
     )
 
 
+def machine_scaling(work: Path, rounds: int = 3) -> dict:
+    """What two processes get from the two cores here, now: the same serial sweep (a fifth of the parallel one's
+    draws) alone, then two copies at once, alternately; ``scaling`` = 2 x alone / both, the median over the rounds
+    -- the ceiling of any two-process speed-up of this work on this machine in this run (a virtual machine's cores
+    are not always its own: two copies have run from 1.0x to 1.9x one, measured)."""
+    spec_path = work / "scaling.toml"
+    spec_path.write_text(toml_text({**MC, "draws": (4000 if QUICK else PARALLEL_DRAWS) // 5}))
+    argv = L1SYM + ["sweep", "--spec", str(spec_path), "--quiet", "--executor", "serial"]
+    command(argv, work)  # warm
+    alone, both = [], []
+    for _ in range(1 if QUICK else rounds):
+        alone.append(command(argv, work)[0])
+        start = time.perf_counter()
+        procs = [
+            subprocess.Popen(argv, cwd=work, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(2)
+        ]
+        if any(p.wait() for p in procs):
+            raise RuntimeError("a copy of the scaling sweep failed")
+        both.append(time.perf_counter() - start)
+    ratios = [2 * a / b for a, b in zip(alone, both)]
+    return {
+        "alone": statistics.median(alone),
+        "both": statistics.median(both),
+        "scaling": statistics.median(ratios),
+        "range": (min(ratios), max(ratios)),
+        "rounds": len(ratios),
+    }
+
+
 def parallel_section(work: Path) -> dict:
     """A sweep of >= 10 s serially: serial, on 2 processes and on a 2-worker Dask cluster, each a whole command."""
     draws = 4000 if QUICK else PARALLEL_DRAWS
@@ -569,6 +598,7 @@ def parallel_section(work: Path) -> dict:
     spec_path.write_text(toml_text({**MC, "draws": draws}))
     sweep = L1SYM + ["sweep", "--spec", str(spec_path), "--quiet"]
     out = {"draws": draws}
+    out["machine"] = machine_scaling(work)
     out["serial"] = timed_command(sweep + ["--executor", "serial"], work, 3)
     # the runs' own time, as the command says it ("serial, 10.1 s (...)"): the rest of the command is its start-up
     # and finish, serial whatever the executor
@@ -782,6 +812,13 @@ def targets(st: dict, seed: dict, size: dict, swp: dict, par: dict, dec: list, m
             why = (
                 f"{fixed:.2g} s of the serial command is its start-up and finish (its runs {runs:.3g} s), serial "
                 f"with any executor: 2 workers give at most {s_med / (fixed + runs / 2):.2f}x"
+            )
+        mach = par.get("machine")
+        if not why.startswith("the serial") and mach is not None and mach["scaling"] < 1.7:
+            why += (
+                f"{'; ' if why else ''}and two independent serial sweeps ran at {mach['scaling']:.2f}x one's throughput "
+                f"on this machine in this run ({mach['range'][0]:.2f}-{mach['range'][1]:.2f}x over "
+                f"{mach['rounds']} rounds: section 4), the ceiling of any 2-process speed-up here"
             )
         add(
             f"parallel sweep ({par['draws']} x 10^4, {s_med:.3g} s serial), {label}",
@@ -1024,6 +1061,16 @@ def report(st, seed, size, rk4, modal, swp, par, dec, mg, chk, rep, load: tuple[
         "The process pool spawns one worker beside the sweep's own process, which works too (two processes on two "
         "cores); the Dask cluster's two workers are warm (the first run imported l1sym in them). "
         + (f"The process run says: `{par['process_line']}`." if par.get("process_line") else ""),
+        "",
+        (
+            f"What two processes get from this machine's two cores in this run: the same serial sweep of "
+            f"{par['draws'] // 5} draws took {par['machine']['alone']:.3g} s alone and {par['machine']['both']:.3g} s "
+            f"for two copies at once, {par['machine']['scaling']:.2f}x the throughput of one (median of the rounds; "
+            f"{par['machine']['range'][0]:.2f}-{par['machine']['range'][1]:.2f}x): the ceiling of a two-process "
+            "speed-up of this work here."
+            if par.get("machine")
+            else ""
+        ),
         "",
         "## 5. Check, margins, decimation, report",
         "",
