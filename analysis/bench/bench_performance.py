@@ -62,8 +62,9 @@ MC = {
         "A_m": {"uniform": [0.95, 1.05]},
     },
 }
-#: The parallel sweep: the same draws, 40 times as many (~10 s or more serially here).
-PARALLEL_DRAWS = 40_000
+#: The parallel sweep: the same draws, 48 times as many -- 10-12 s serially here (40,000 draws took 9.95-11.2 s over
+#: three runs, once under the target's 10 s: the target is a sweep of at least 10 s).
+PARALLEL_DRAWS = 48_000
 
 
 # -- helpers -----------------------------------------------------------------------------------------------------------
