@@ -811,8 +811,9 @@ def targets(st: dict, seed: dict, size: dict, swp: dict, par: dict, dec: list, m
         if not why and runs is not None and runs < s_med:  # Amdahl: the command's own part is serial
             fixed = s_med - runs
             why = (
-                f"{fixed:.2g} s of the serial command is its start-up and finish (its runs {runs:.3g} s), serial "
-                f"with any executor: 2 workers give at most {s_med / (fixed + runs / 2):.2f}x"
+                f"the most 2 workers could give is {s_med / (fixed + runs / 2):.2f}x ({fixed:.2g} s of the serial "
+                f"command is its start-up and finish, serial with any executor; its runs {runs:.3g} s); the rest of "
+                "the gap is the workers' own work taking longer than the serial runs (section 4)"
             )
         mach = par.get("machine")
         if not why.startswith("the serial") and mach is not None and mach["scaling"] < 1.7:
