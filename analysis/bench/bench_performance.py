@@ -812,8 +812,7 @@ def targets(st: dict, seed: dict, size: dict, swp: dict, par: dict, dec: list, m
             fixed = s_med - runs
             why = (
                 f"the most 2 workers could give is {s_med / (fixed + runs / 2):.2f}x ({fixed:.2g} s of the serial "
-                f"command is its start-up and finish, serial with any executor; its runs {runs:.3g} s); the rest of "
-                "the gap is the workers' own work taking longer than the serial runs (section 4)"
+                f"command is its start-up and finish, serial with any executor; its runs {runs:.3g} s)"
             )
         mach = par.get("machine")
         if not why.startswith("the serial") and mach is not None and mach["scaling"] < 1.7:
