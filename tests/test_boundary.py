@@ -2165,7 +2165,7 @@ def test_never_more_worker_processes_than_tasks(monkeypatch, asked, draws, cores
 
     def start(children):  # records how many workers it was asked for
         started.append(children)
-        return types.SimpleNamespace(taken=False, _processes=children)
+        return types.SimpleNamespace(_processes=children)
 
     monkeypatch.setattr(sweep, "_start_pool", start)
     monkeypatch.setattr(sweep, "_feed_pool", feed)

@@ -538,7 +538,7 @@ def _run(
             config, spec, executor, workers, client, jit, progress, external, t_final, pool, pays and runs > 1
         )
     except BaseException:
-        if pool is not None and not pool.taken:  # stopped here unless _execute took it (it stops it then)
+        if pool is not None:  # (a pool that _execute stopped or closed already: stopping it again does nothing)
             _stop_pool(pool)
         raise
 
@@ -726,8 +726,6 @@ def _execute(
         bar.update(1)
 
     ran: dict[str, Any] = {"executor": "serial", "workers": None, "note": None}
-    if pool is not None:
-        pool.taken = True
     try:
         pending = list(tasks)
         if executor == "serial" or not pending:
@@ -735,10 +733,7 @@ def _execute(
                 here(task)
             return results, ran
         if pool is not None:  # spawned by the caller: the sweep's size said that workers pay
-            children = pool._processes
-            ran.update(executor="process", workers=children + 1)
-            _note_workers(ran, workers, children, len(tasks))
-            _feed_pool(pool, pending, here, results, bar, fn)
+            _on_pool(pool, pending, here, results, bar, fn, ran, workers, len(tasks))
             pool = None  # closed and joined
             return results, ran
         if executor == "dask" and sized:
@@ -761,11 +756,8 @@ def _execute(
                 here(task)
         elif executor == "process":
             # never a process without a task: this one and one per task left at most
-            children = min(workers - 1, len(pending))
-            ran.update(executor="process", workers=children + 1)
-            _note_workers(ran, workers, children, len(tasks))
-            pool = _start_pool(children)
-            _feed_pool(pool, pending, here, results, bar, fn)
+            pool = _start_pool(min(workers - 1, len(pending)))
+            _on_pool(pool, pending, here, results, bar, fn, ran, workers, len(tasks))
             pool = None  # closed and joined
         else:
             _on_dask(dask, pending, fn, results, bar, ran)
@@ -786,8 +778,11 @@ def _on_dask(dask, pending: list[dict[str, Any]], fn, results: list[Any], bar, r
         bar.update(1)
 
 
-def _note_workers(ran: dict[str, Any], workers: int, children: int, tasks: int) -> None:
-    """``ran["note"]`` when fewer workers than asked were started, or more than the cores."""
+def _on_pool(pool, pending, here, results: list[Any], bar, fn, ran: dict[str, Any], workers: int, tasks: int) -> None:
+    """Run ``pending`` on ``pool``'s workers and this process (:func:`_feed_pool`); ``ran`` says how, with a note
+    when fewer workers than asked were started, or more than the cores."""
+    children = pool._processes
+    ran.update(executor="process", workers=children + 1)
     cores = os.cpu_count() or 1
     if children + 1 < workers:
         ran["note"] = (
@@ -796,6 +791,7 @@ def _note_workers(ran: dict[str, Any], workers: int, children: int, tasks: int) 
         )
     elif workers > cores:
         ran["note"] = f"{workers} workers on {cores} cores, as asked: they share the cores"
+    _feed_pool(pool, pending, here, results, bar, fn)
 
 
 _POOL: list[type] = []
@@ -822,8 +818,6 @@ def _pool_class() -> type:
         import multiprocessing.pool
 
         class Pool(multiprocessing.pool.Pool):
-            taken = False  # set by _execute: from then on it stops the pool on an error
-
             @staticmethod
             def _help_stuff_finish(inqueue, task_handler, size):  # noqa: ARG004
                 inqueue._rlock.acquire(timeout=POOL_LOCK_S)
@@ -877,7 +871,7 @@ def _start_pool(children: int):
 
 
 def _stop_pool(pool) -> None:
-    """Stop the workers now, whatever they are doing."""
+    """Stop the workers now, whatever they are doing (a pool stopped or closed and joined before: nothing)."""
     pool.terminate()
     pool.join()
 
@@ -921,16 +915,19 @@ def _feed_pool(pool, pending: list[dict[str, Any]], here, results: list[Any], ba
         if exc is None:
             send()
 
+    received = 0
+
     def receive(item) -> None:
+        nonlocal received
         index, res, exc = item
+        received += 1
         if exc is not None:
             raise exc  # a worker's exception, raised here
         results[index] = res
         bar.update(1)
 
-    received = 0
     pids = {p.pid for p in getattr(pool, "_pool", [])}
-    for _ in range(2 * len(pids or [None])):
+    for _ in range(2 * pool._processes):
         send()
     while True:
         while True:
@@ -939,7 +936,6 @@ def _feed_pool(pool, pending: list[dict[str, Any]], here, results: list[Any], ba
             except queues.Empty:
                 break
             receive(item)
-            received += 1
         with lock:
             task = left.pop() if left else None
             finished_all = task is None and received == sent[0]
@@ -950,7 +946,6 @@ def _feed_pool(pool, pending: list[dict[str, Any]], here, results: list[Any], ba
             break
         try:
             receive(done.get(timeout=0.5))
-            received += 1
         except queues.Empty:
             if pids and {p.pid for p in getattr(pool, "_pool", [])} != pids:
                 raise RuntimeError(
